@@ -1,0 +1,29 @@
+"""Error types raised for bad input anywhere in COD.
+
+Every error raised for a user's file says which file (and, where it applies, which key or
+line) and what is wrong, in one line.
+"""
+
+from __future__ import annotations
+
+from os import PathLike
+
+
+class CodInputError(ValueError):
+    """Bad input data: a malformed file, a missing key, NaN coordinates, a wrong shape."""
+
+    def __init__(self, message: str, *, path: str | PathLike[str] | None = None) -> None:
+        self.path = None if path is None else str(path)
+        super().__init__(f"{self.path}: {message}" if self.path else message)
+
+
+class UnknownPluginError(KeyError):
+    """A detector or dataset name that no plugin registered; the message lists the known names."""
+
+    def __init__(self, kind: str, name: str, known: list[str]) -> None:
+        self.kind, self.name, self.known = kind, name, known
+        listing = ", ".join(sorted(known)) if known else "(none registered)"
+        super().__init__(f"unknown {kind} {name!r}; registered {kind}s: {listing}")
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0])
