@@ -1,0 +1,1 @@
+"""COD detectors: PointPillars, SECOND, PillarNet and CenterPoint on a pure-torch sparse convolution."""

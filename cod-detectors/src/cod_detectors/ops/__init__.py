@@ -1,0 +1,1 @@
+"""Operators of the COD detectors: voxelization, sparse convolution, box ops."""

@@ -1,0 +1,69 @@
+"""Which implementation runs a sparse convolution: pure torch or spconv.
+
+- ``"torch"``: the kernel maps and gather/matmul/scatter of this package (CPU and CUDA,
+  full autograd).
+- ``"spconv"``: ``spconv.pytorch`` modules with the same arguments and weights (needs the
+  ``cod-detectors[spconv]`` extra; spconv's CPU build runs forward only).
+- ``"auto"`` (default): spconv when it is importable and the features are on CUDA, else torch.
+
+Set globally with :func:`set_backend`, or per module with the ``backend=`` argument.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Literal
+
+import torch
+
+Backend = Literal["torch", "spconv", "auto"]
+_VALID: tuple[str, ...] = ("torch", "spconv", "auto")
+_state: dict[str, str] = {"backend": "auto"}
+
+
+class SparseBackendError(ValueError):
+    """Unknown backend name, or spconv requested but not importable."""
+
+
+def check_backend(name: str) -> str:
+    """``name`` if it is a known backend, else a clear error."""
+    if name not in _VALID:
+        raise SparseBackendError(f"sparse backend must be one of {list(_VALID)}, got {name!r}")
+    return name
+
+
+def set_backend(name: Backend) -> None:
+    """Select the default sparse backend for modules built with ``backend=None``."""
+    if check_backend(name) == "spconv" and not spconv_available():
+        raise SparseBackendError(
+            "sparse backend 'spconv' requested but spconv.pytorch is not importable"
+            " (install cod-detectors[spconv])"
+        )
+    _state["backend"] = name
+
+
+def get_backend() -> str:
+    """The default sparse backend name (``"torch"``, ``"spconv"`` or ``"auto"``)."""
+    return _state["backend"]
+
+
+@functools.cache
+def spconv_available() -> bool:
+    """Whether ``spconv.pytorch`` imports."""
+    try:
+        import spconv.pytorch  # noqa: F401
+    except Exception:
+        return False
+    return True
+
+
+def resolve_backend(name: str | None, features: torch.Tensor) -> str:
+    """The backend that runs now: ``"torch"`` or ``"spconv"``."""
+    chosen = check_backend(name) if name is not None else get_backend()
+    if chosen == "auto":
+        return "spconv" if features.is_cuda and spconv_available() else "torch"
+    if chosen == "spconv" and not spconv_available():
+        raise SparseBackendError(
+            "sparse backend 'spconv' requested but spconv.pytorch is not importable"
+        )
+    return chosen

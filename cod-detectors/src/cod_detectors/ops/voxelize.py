@@ -1,0 +1,227 @@
+"""Voxelization of LiDAR point clouds, vectorized torch (no Python loop over points).
+
+Frames and conventions:
+
+- ``points (N, C)`` float, columns ``x, y, z, ...`` in the LiDAR frame (metres).
+- ``voxel_size (3,)`` = ``(vx, vy, vz)``; ``point_cloud_range (6,)`` =
+  ``(x_min, y_min, z_min, x_max, y_max, z_max)``.
+- Grid size ``(gx, gy, gz) = round((max - min) / voxel_size)``; a point's voxel is
+  ``floor((p - min) / voxel_size)`` computed in the points' dtype (as mmcv and spconv do).
+  Points whose voxel falls outside ``[0, grid)`` are dropped.
+- Voxel coordinates are ``[z, y, x]`` int32 (spconv order), batched ones ``[b, z, y, x]``.
+- Points with a non-finite x, y or z (NaN, inf) are dropped like out-of-range points; the
+  other columns are copied as they are.
+
+Hard voxelization is deterministic and matches spconv's / mmcv's sequential CPU algorithm:
+voxels are numbered by the first point that falls in them (in input order), a voxel keeps its
+first ``max_points_per_voxel`` points in input order, and points of voxels beyond
+``max_voxels`` are dropped.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+
+
+class VoxelizationError(ValueError):
+    """Bad points or voxelization parameters."""
+
+
+def _params(
+    points: torch.Tensor, voxel_size: Sequence[float], point_cloud_range: Sequence[float]
+) -> tuple[torch.Tensor, torch.Tensor, list[int]]:
+    if not isinstance(points, torch.Tensor) or points.dim() != 2 or points.shape[1] < 3:
+        shape = tuple(points.shape) if isinstance(points, torch.Tensor) else type(points)
+        raise VoxelizationError(f"voxelize: points must be (N, C>=3), got {shape}")
+    if not points.dtype.is_floating_point:
+        raise VoxelizationError(f"voxelize: points must be floating point, got {points.dtype}")
+    vsize = [float(v) for v in voxel_size]
+    prange = [float(v) for v in point_cloud_range]
+    if len(vsize) != 3 or any(not v > 0 for v in vsize):
+        raise VoxelizationError(f"voxelize: voxel_size must be 3 positive numbers, got {vsize}")
+    if len(prange) != 6 or any(not prange[i + 3] > prange[i] for i in range(3)):
+        raise VoxelizationError(
+            f"voxelize: point_cloud_range must be (x_min, y_min, z_min, x_max, y_max, z_max)"
+            f" with max > min, got {prange}"
+        )
+    grid = [round((prange[i + 3] - prange[i]) / vsize[i]) for i in range(3)]
+    if any(g <= 0 for g in grid):
+        raise VoxelizationError(f"voxelize: empty grid {grid} for voxel_size {vsize}")
+    low = torch.tensor(prange[:3], dtype=points.dtype, device=points.device)
+    size = torch.tensor(vsize, dtype=points.dtype, device=points.device)
+    return low, size, grid
+
+
+def grid_size(voxel_size: Sequence[float], point_cloud_range: Sequence[float]) -> list[int]:
+    """``[gx, gy, gz]`` = ``round((max - min) / voxel_size)`` (the sparse grid is ``[gz, gy, gx]``)."""
+    return [
+        round(
+            (float(point_cloud_range[i + 3]) - float(point_cloud_range[i])) / float(voxel_size[i])
+        )
+        for i in range(3)
+    ]
+
+
+def _point_voxels(
+    points: torch.Tensor, voxel_size: Sequence[float], point_cloud_range: Sequence[float]
+) -> tuple[torch.Tensor, torch.Tensor, list[int]]:
+    """Per point ``[x, y, z]`` voxel ints ``(N, 3)`` int64 and a validity mask ``(N,)``."""
+    low, size, grid = _params(points, voxel_size, point_cloud_range)
+    xyz = points[:, :3]
+    finite = torch.isfinite(xyz).all(dim=1)
+    scaled = torch.floor((torch.where(finite[:, None], xyz, low) - low) / size)
+    bound = torch.tensor(grid, dtype=scaled.dtype, device=points.device)
+    valid = finite & ((scaled >= 0) & (scaled < bound)).all(dim=1)
+    return scaled.to(torch.int64), valid, grid
+
+
+def dynamic_voxelize(
+    points: torch.Tensor, voxel_size: Sequence[float], point_cloud_range: Sequence[float]
+) -> torch.Tensor:
+    """Voxel of every point: ``(N, 3)`` int32 ``[z, y, x]``, all ``-1`` for a dropped point."""
+    cells, valid, _ = _point_voxels(points, voxel_size, point_cloud_range)
+    coords = cells.flip(1).to(torch.int32)
+    return torch.where(valid[:, None], coords, torch.full_like(coords, -1))
+
+
+def hard_voxelize(
+    points: torch.Tensor,
+    voxel_size: Sequence[float],
+    point_cloud_range: Sequence[float],
+    max_points_per_voxel: int,
+    max_voxels: int,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Group points into at most ``max_voxels`` voxels of at most ``max_points_per_voxel``.
+
+    Returns:
+        voxels: ``(V, max_points_per_voxel, C)`` points of each voxel, zero-padded.
+        coords: ``(V, 3)`` int32 ``[z, y, x]``.
+        num_points: ``(V,)`` int32, points kept in each voxel (>= 1).
+    """
+    if int(max_points_per_voxel) < 1 or int(max_voxels) < 1:
+        raise VoxelizationError(
+            f"hard_voxelize: max_points_per_voxel ({max_points_per_voxel}) and max_voxels"
+            f" ({max_voxels}) must be >= 1"
+        )
+    max_points, max_voxels = int(max_points_per_voxel), int(max_voxels)
+    cells, valid, grid = _point_voxels(points, voxel_size, point_cloud_range)
+    device = points.device
+    point_ids = valid.nonzero().squeeze(1)  # input order
+    cells = cells[point_ids]
+    keys = (cells[:, 2] * grid[1] + cells[:, 1]) * grid[0] + cells[:, 0]
+    sorted_keys, order = torch.sort(keys, stable=True)  # equal keys keep input order
+    n = sorted_keys.numel()
+    starts_mask = torch.ones(n, dtype=torch.bool, device=device)
+    if n > 1:
+        starts_mask[1:] = sorted_keys[1:] != sorted_keys[:-1]
+    group_starts = starts_mask.nonzero().squeeze(1)  # (U,) positions in sorted order
+    group_of = torch.cumsum(starts_mask, 0) - 1  # (n,) group id of each sorted point
+    slot = torch.arange(n, device=device) - group_starts[group_of]  # rank inside its voxel
+    first_point = order[group_starts]  # (U,) earliest point (row in point_ids) of each voxel
+    voxel_order = torch.argsort(first_point)  # voxels by first appearance
+    voxel_rank = torch.empty_like(voxel_order)
+    voxel_rank[voxel_order] = torch.arange(voxel_order.numel(), device=device)
+    num_voxels = min(voxel_order.numel(), max_voxels)
+    rank_of = voxel_rank[group_of]  # (n,)
+    keep = (rank_of < num_voxels) & (slot < max_points)
+    voxels = points.new_zeros((num_voxels, max_points, points.shape[1]))
+    src = point_ids[order[keep]]
+    voxels[rank_of[keep], slot[keep]] = points[src]
+    counts = torch.diff(torch.cat([group_starts, group_starts.new_tensor([n])]))
+    kept_groups = voxel_order[:num_voxels]
+    num_points = counts[kept_groups].clamp(max=max_points).to(torch.int32)
+    coords = cells[order[group_starts[kept_groups]]].flip(1).to(torch.int32)
+    return voxels, coords, num_points
+
+
+def batch_hard_voxelize(
+    points_list: Sequence[torch.Tensor],
+    voxel_size: Sequence[float],
+    point_cloud_range: Sequence[float],
+    max_points_per_voxel: int,
+    max_voxels: int,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`hard_voxelize` per sample; coords ``(sum V, 4)`` int32 ``[b, z, y, x]``.
+
+    ``max_voxels`` applies per sample. Returns ``(voxels, coords, num_points)`` concatenated
+    over the batch in sample order.
+    """
+    if len(points_list) == 0:
+        raise VoxelizationError("batch_hard_voxelize: empty list of point clouds")
+    voxels, coords, nums = [], [], []
+    for b, pts in enumerate(points_list):
+        v, c, n = hard_voxelize(
+            pts, voxel_size, point_cloud_range, max_points_per_voxel, max_voxels
+        )
+        voxels.append(v)
+        coords.append(torch.cat([c.new_full((c.shape[0], 1), b), c], dim=1))
+        nums.append(n)
+    return torch.cat(voxels), torch.cat(coords), torch.cat(nums)
+
+
+def batch_dynamic_voxelize(
+    points_list: Sequence[torch.Tensor],
+    voxel_size: Sequence[float],
+    point_cloud_range: Sequence[float],
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`dynamic_voxelize` per sample.
+
+    Returns ``points (sum N, C)`` concatenated and ``coords (sum N, 4)`` int32
+    ``[b, z, y, x]``; a dropped point has ``[b, -1, -1, -1]``.
+    """
+    if len(points_list) == 0:
+        raise VoxelizationError("batch_dynamic_voxelize: empty list of point clouds")
+    coords = []
+    for b, pts in enumerate(points_list):
+        c = dynamic_voxelize(pts, voxel_size, point_cloud_range)
+        coords.append(torch.cat([c.new_full((c.shape[0], 1), b), c], dim=1))
+    return torch.cat(list(points_list)), torch.cat(coords)
+
+
+def unique_voxels(coords: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Distinct voxels of per-point ``coords (N, K)`` int (``-1`` in column ``K - 3`` = dropped).
+
+    Returns ``voxel_coords (V, K)`` int32 sorted lexicographically and ``inverse (N,)`` int64,
+    the voxel of each point or ``-1`` for a dropped point.
+    """
+    if coords.dim() != 2 or coords.shape[1] < 3:
+        raise VoxelizationError(
+            f"unique_voxels: coords must be (N, K>=3), got {tuple(coords.shape)}"
+        )
+    valid = coords[:, -3] >= 0
+    uniq, inv = torch.unique(coords[valid], dim=0, return_inverse=True)
+    inverse = torch.full((coords.shape[0],), -1, dtype=torch.int64, device=coords.device)
+    inverse[valid] = inv
+    return uniq.to(torch.int32), inverse
+
+
+def _scatter(
+    features: torch.Tensor, inverse: torch.Tensor, num_voxels: int, reduce: str
+) -> torch.Tensor:
+    if features.dim() != 2 or inverse.shape != (features.shape[0],):
+        raise VoxelizationError(
+            f"scatter_{reduce}: features (N, C) and inverse (N,) needed, got"
+            f" {tuple(features.shape)} and {tuple(inverse.shape)}"
+        )
+    keep = inverse >= 0
+    feats, idx = features[keep], inverse[keep]
+    out = features.new_zeros((int(num_voxels), features.shape[1]))
+    index = idx[:, None].expand(-1, features.shape[1])
+    return out.scatter_reduce(0, index, feats, reduce=reduce, include_self=False)
+
+
+def scatter_sum(features: torch.Tensor, inverse: torch.Tensor, num_voxels: int) -> torch.Tensor:
+    """Per-voxel sum ``(V, C)`` of ``features (N, C)``; rows with ``inverse == -1`` ignored."""
+    return _scatter(features, inverse, num_voxels, "sum")
+
+
+def scatter_mean(features: torch.Tensor, inverse: torch.Tensor, num_voxels: int) -> torch.Tensor:
+    """Per-voxel mean ``(V, C)``; a voxel without points gets zeros."""
+    return _scatter(features, inverse, num_voxels, "mean")
+
+
+def scatter_max(features: torch.Tensor, inverse: torch.Tensor, num_voxels: int) -> torch.Tensor:
+    """Per-voxel maximum ``(V, C)``; a voxel without points gets zeros."""
+    return _scatter(features, inverse, num_voxels, "amax")
