@@ -25,3 +25,10 @@ def cod_plugin() -> Iterator[Callable[..., None]]:
     yield register
     for name in reversed(names):
         registry().unregister(name)
+
+
+def toy_frames(n: int, **options: object) -> list:  # re-export for plugin authors' tests
+    """Small in-memory frames; see :func:`cod_core.toy_data.toy_frames`."""
+    from cod_core.toy_data import toy_frames as _toy_frames
+
+    return _toy_frames(n, **options)  # type: ignore[arg-type]

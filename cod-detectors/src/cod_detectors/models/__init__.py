@@ -1,0 +1,1 @@
+"""The detectors and their parts (voxel feature encoders, backbones, heads)."""
