@@ -1,0 +1,115 @@
+"""Contrastive denoising queries (DINO / RT-DETR).
+
+Ground-truth boxes are copied into groups; each group holds every object twice: a positive
+copy (corners moved by less than half the box size × ``box_noise_scale``) that should be
+reconstructed, and a negative copy (moved by between one and two half sizes) that should be
+rejected as background. Labels are flipped to a random class with probability
+``label_noise_ratio / 2``. Images with fewer objects than the batch maximum are padded with the
+"no class" embedding. Boxes are normalized cxcywh in the input image.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+from .box_ops import box_cxcywh_to_xyxy, box_xyxy_to_cxcywh, inverse_sigmoid
+from .outputs import DenoisingMeta
+from .targets import DetectionTarget
+
+__all__ = ["DenoisingQueries", "build_denoising_queries"]
+
+
+@dataclass(kw_only=True)
+class DenoisingQueries:
+    """``content (B, N, D)``, ``reference_logits (B, N, 4)`` (inverse sigmoid of noised
+    cxcywh boxes), ``labels (B, N)`` the (noised) class fed in (``num_classes`` = padding),
+    ``meta`` the layout."""
+
+    content: Tensor
+    reference_logits: Tensor
+    labels: Tensor
+    meta: DenoisingMeta
+
+
+def build_denoising_queries(
+    targets: list[DetectionTarget],
+    *,
+    num_classes: int,
+    class_embed: nn.Embedding,
+    num_denoising: int = 100,
+    label_noise_ratio: float = 0.5,
+    box_noise_scale: float = 1.0,
+    generator: torch.Generator | None = None,
+) -> DenoisingQueries | None:
+    """Noised ground-truth queries in ``max(1, num_denoising // max_gt)`` groups.
+
+    Returns None when ``num_denoising <= 0`` or no image of the batch has an object.
+    ``class_embed`` maps labels ``0..num_classes`` (the last one padding) to ``(D,)``.
+    """
+    if num_denoising <= 0:
+        return None
+    counts = [len(t) for t in targets]
+    max_gt = max(counts, default=0)
+    if max_gt == 0:
+        return None
+    device = targets[0].boxes.device
+    b = len(targets)
+    num_groups = max(1, num_denoising // max_gt)
+    group_size = 2 * max_gt
+    total = group_size * num_groups
+
+    labels = torch.full((b, max_gt), num_classes, dtype=torch.int64, device=device)
+    boxes = torch.zeros((b, max_gt, 4), device=device)
+    real = torch.zeros((b, max_gt), dtype=torch.bool, device=device)
+    for i, t in enumerate(targets):
+        n = len(t)
+        labels[i, :n] = t.labels
+        boxes[i, :n] = t.boxes
+        real[i, :n] = True
+    # tile to [pos | neg] per group
+    labels = labels.repeat(1, 2 * num_groups)
+    boxes = boxes.repeat(1, 2 * num_groups, 1)
+    real = real.repeat(1, 2 * num_groups)
+    negative = torch.zeros((b, group_size, 1), device=device)
+    negative[:, max_gt:] = 1.0
+    negative = negative.repeat(1, num_groups, 1)
+
+    positive_index = []
+    for n in counts:
+        idx = [g * group_size + j for g in range(num_groups) for j in range(n)]
+        positive_index.append(torch.as_tensor(idx, dtype=torch.int64, device=device))
+
+    def rand(shape: tuple[int, ...]) -> Tensor:
+        return torch.rand(shape, generator=generator, device=device)
+
+    if label_noise_ratio > 0:
+        flip = (rand(tuple(labels.shape)) < label_noise_ratio * 0.5) & real
+        random_labels = torch.randint(
+            0, num_classes, tuple(labels.shape), generator=generator, device=device
+        )
+        labels = torch.where(flip, random_labels, labels)
+
+    if box_noise_scale > 0:
+        corners = box_cxcywh_to_xyxy(boxes)
+        half = (boxes[..., 2:] * 0.5).repeat(1, 1, 2) * box_noise_scale
+        sign = (
+            torch.randint(0, 2, tuple(boxes.shape), generator=generator, device=device) * 2.0 - 1.0
+        )
+        part = rand(tuple(boxes.shape))
+        part = (part + 1.0) * negative + part * (1.0 - negative)
+        corners = (corners + sign * part * half).clamp(0.0, 1.0)
+        boxes = box_xyxy_to_cxcywh(corners)
+    reference_logits = inverse_sigmoid(boxes)
+
+    meta = DenoisingMeta(
+        num_groups=num_groups,
+        group_size=group_size,
+        num_queries=total,
+        positive_index=positive_index,
+    )
+    return DenoisingQueries(
+        content=class_embed(labels), reference_logits=reference_logits, labels=labels, meta=meta
+    )
