@@ -67,8 +67,8 @@ class CodPluginManager(pluggy.PluginManager):
 
 
 def _error_line(exc: BaseException) -> str:
-    frame = traceback.extract_tb(exc.__traceback__)[-1:] if exc.__traceback__ else []
-    where = f" ({frame[0].filename}:{frame[0].lineno})" if frame else ""
+    frames = [f for f in traceback.extract_tb(exc.__traceback__) if not f.filename.startswith("<")]
+    where = f" ({frames[-1].filename}:{frames[-1].lineno})" if frames else ""
     return f"{type(exc).__name__}: {exc}{where}"
 
 
@@ -157,7 +157,7 @@ class PluginRegistry:
         self._load_once()
         found: dict[str, Any] = {}
         caller = getattr(self._manager.hook, hook_name)
-        for impl in reversed(caller.get_hookimpls()):  # registration order
+        for impl in caller.get_hookimpls():  # registration order
             info = self._infos.get(impl.plugin_name)
             distribution = info.distribution if info else impl.plugin_name
 
@@ -207,7 +207,7 @@ class PluginRegistry:
     def add_commands(self, cli: Any) -> None:
         """Let every plugin add its click commands to ``cli``; failures are recorded, not raised."""
         self._load_once()
-        for impl in reversed(self._manager.hook.cod_register_commands.get_hookimpls()):
+        for impl in self._manager.hook.cod_register_commands.get_hookimpls():
             try:
                 impl.function(cli)
             except Exception as exc:

@@ -1,0 +1,1 @@
+"""The ``cod`` command line (click + rich)."""

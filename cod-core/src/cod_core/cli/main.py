@@ -1,0 +1,149 @@
+"""``cod``: the command line of COD. Plugins add sub-commands through ``cod_register_commands``."""
+
+from __future__ import annotations
+
+import json
+from importlib.metadata import PackageNotFoundError, version
+
+import click
+from rich.console import Console
+from rich.table import Table
+
+from cod_core.cli.bench import bench
+from cod_core.cli.run import run
+from cod_core.plugins import list_datasets, list_detectors, registry
+
+COD_DISTRIBUTIONS = ("cod-core", "cod-eval", "cod-datasets", "cod-detectors")
+
+
+def _versions() -> dict[str, str]:
+    found = {}
+    for dist in COD_DISTRIBUTIONS:
+        try:
+            found[dist] = version(dist)
+        except PackageNotFoundError:
+            continue
+    return found
+
+
+class PluginCommandGroup(click.Group):
+    """A group that asks the plugins for their commands the first time it lists or looks one up."""
+
+    _plugins_added = False
+
+    def _add_plugin_commands(self) -> None:
+        if not self._plugins_added:
+            self._plugins_added = True
+            registry().add_commands(self)
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        self._add_plugin_commands()
+        return super().list_commands(ctx)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        self._add_plugin_commands()
+        return super().get_command(ctx, cmd_name)
+
+
+def _print_version(ctx: click.Context, _param: click.Parameter, value: bool) -> None:
+    if not value or ctx.resilient_parsing:
+        return
+    click.echo(" ".join(f"{dist} {ver}" for dist, ver in _versions().items()))
+    ctx.exit()
+
+
+@click.group(cls=PluginCommandGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.option(
+    "--version",
+    is_flag=True,
+    expose_value=False,
+    is_eager=True,
+    callback=_print_version,
+    help="Show the versions of the installed COD packages and exit.",
+)
+def cli() -> None:
+    """COD — consistency object detection: one forward pass, one id per object in LiDAR and image."""
+
+
+@cli.command("plugins")
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+def plugins_command(as_json: bool) -> None:
+    """List the plugins: distribution, version, hooks it implements, load errors."""
+    infos = registry().plugin_infos()
+    if as_json:
+        click.echo(json.dumps([info.to_dict() for info in infos], indent=2))
+        return
+    table = Table(title="cod plugins")
+    for column in ("plugin", "distribution", "version", "hooks", "status"):
+        table.add_column(column)
+    for info in infos:
+        status = f"[red]error: {info.error}[/red]" if info.error else "[green]ok[/green]"
+        table.add_row(info.name, info.distribution, info.version, ", ".join(info.hooks), status)
+    Console().print(table)
+
+
+@cli.command("detectors")
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+def detectors_command(as_json: bool) -> None:
+    """List the registered 3D detectors and their presets."""
+    specs = list_detectors()
+    if as_json:
+        click.echo(
+            json.dumps(
+                [
+                    {
+                        "name": s.name,
+                        "description": s.description,
+                        "presets": sorted(s.presets),
+                        "plugin": s.plugin,
+                    }
+                    for s in specs
+                ],
+                indent=2,
+            )
+        )
+        return
+    table = Table(title="cod detectors")
+    for column in ("name", "presets", "plugin", "description"):
+        table.add_column(column)
+    for spec in specs:
+        table.add_row(spec.name, ", ".join(sorted(spec.presets)), spec.plugin, spec.description)
+    Console().print(table)
+
+
+@cli.command("datasets")
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+def datasets_command(as_json: bool) -> None:
+    """List the registered dataset adapters."""
+    specs = list_datasets()
+    if as_json:
+        click.echo(
+            json.dumps(
+                [
+                    {
+                        "name": s.name,
+                        "description": s.description,
+                        "splits": list(s.splits),
+                        "plugin": s.plugin,
+                    }
+                    for s in specs
+                ],
+                indent=2,
+            )
+        )
+        return
+    table = Table(title="cod datasets")
+    for column in ("name", "splits", "plugin", "description"):
+        table.add_column(column)
+    for spec in specs:
+        table.add_row(spec.name, ", ".join(spec.splits), spec.plugin, spec.description)
+    Console().print(table)
+
+
+cli.add_command(bench)
+cli.add_command(run)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    cli()
