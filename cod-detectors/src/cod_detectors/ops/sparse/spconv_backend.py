@@ -62,7 +62,7 @@ def make_spconv_module(
 def run_spconv(
     module: torch.nn.Module,
     *,
-    weight: torch.nn.Parameter,
+    weight: torch.Tensor,
     bias: torch.nn.Parameter | None,
     training: bool,
     x: SparseConvTensor,
@@ -76,6 +76,12 @@ def run_spconv(
             f"indice_key {indice_key!r} holds a torch-backend kernel map; a network must use one"
             " sparse backend throughout"
         )
+    if getattr(module, "conv1x1", False):
+        # spconv 2.3's 1x1 path computes ``features @ weight.view(in, out)`` on its KRSC
+        # ``(out, 1.., in)`` weight, i.e. it reads the memory as (in, out); hand it the
+        # transposed matrix so that both backends compute ``features @ W(out, in).T``.
+        out_channels, in_channels = weight.shape[0], weight.shape[-1]
+        weight = weight.reshape(out_channels, in_channels).t().reshape(weight.shape)
     module._parameters["weight"] = weight
     module._parameters["bias"] = bias
     module.train(training)
