@@ -1,0 +1,82 @@
+"""The constants of the KITTI object protocol: classes, difficulties and minimum overlaps.
+
+Values from the official devkit (``evaluate_object.cpp``): ``MIN_HEIGHT``,
+``MAX_OCCLUSION``, ``MAX_TRUNCATION`` and the minimum overlaps for Car, Pedestrian and
+Cyclist. The devkit has no minimum overlap for Van, Truck and Person_sitting; for those
+the values of the widespread Python port (``kitti_object_eval_python``) are used.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+__all__ = [
+    "DEFAULT_CLASSES",
+    "DIFFICULTIES",
+    "MAX_OCCLUSION",
+    "MAX_TRUNCATION",
+    "METRICS",
+    "MIN_HEIGHT",
+    "NEIGHBOUR_CLASSES",
+    "SUPPORTED_CLASSES",
+    "min_overlap",
+    "normalize_class",
+]
+
+Metric = Literal["bbox", "bev", "3d", "aos"]
+Overlaps = Literal["strict", "loose"]
+
+DIFFICULTIES: tuple[str, ...] = ("easy", "moderate", "hard")
+MIN_HEIGHT: tuple[int, ...] = (40, 25, 25)  # pixels; ground truth needs height > this
+MAX_OCCLUSION: tuple[int, ...] = (0, 1, 2)
+MAX_TRUNCATION: tuple[float, ...] = (0.15, 0.3, 0.5)
+
+METRICS: tuple[str, ...] = ("bbox", "bev", "3d", "aos")
+DEFAULT_CLASSES: tuple[str, ...] = ("Car", "Pedestrian", "Cyclist")
+SUPPORTED_CLASSES: tuple[str, ...] = (
+    "Car",
+    "Pedestrian",
+    "Cyclist",
+    "Van",
+    "Truck",
+    "Person_sitting",
+)
+# ground truth of the neighbour class is neither rewarded nor punished (devkit cleanData)
+NEIGHBOUR_CLASSES: dict[str, str] = {"Car": "Van", "Pedestrian": "Person_sitting"}
+
+# minimum overlap for (bbox, bev, 3d); aos uses the bbox overlap
+_STRICT: dict[str, tuple[float, float, float]] = {
+    "Car": (0.7, 0.7, 0.7),
+    "Pedestrian": (0.5, 0.5, 0.5),
+    "Cyclist": (0.5, 0.5, 0.5),
+    "Van": (0.7, 0.7, 0.7),
+    "Truck": (0.7, 0.7, 0.7),
+    "Person_sitting": (0.5, 0.5, 0.5),
+}
+_LOOSE: dict[str, tuple[float, float, float]] = {
+    "Car": (0.7, 0.5, 0.5),
+    "Pedestrian": (0.5, 0.25, 0.25),
+    "Cyclist": (0.5, 0.25, 0.25),
+    "Van": (0.7, 0.5, 0.5),
+    "Truck": (0.5, 0.5, 0.5),
+    "Person_sitting": (0.5, 0.25, 0.25),
+}
+_METRIC_INDEX = {"bbox": 0, "aos": 0, "bev": 1, "3d": 2}
+
+
+def normalize_class(name: str) -> str:
+    """The canonical spelling of a supported class name (case-insensitive), or ValueError."""
+    for known in SUPPORTED_CLASSES:
+        if known.lower() == name.strip().lower():
+            return known
+    raise ValueError(f"unknown class {name!r}; supported: {', '.join(SUPPORTED_CLASSES)}")
+
+
+def min_overlap(class_name: str, metric: str, overlaps: str = "strict") -> float:
+    """Minimum overlap of ``class_name`` for ``metric`` under ``strict`` or ``loose``."""
+    if overlaps not in ("strict", "loose"):
+        raise ValueError(f"unknown overlaps {overlaps!r}; use 'strict' or 'loose'")
+    if metric not in _METRIC_INDEX:
+        raise ValueError(f"unknown metric {metric!r}; use one of {', '.join(METRICS)}")
+    table = _STRICT if overlaps == "strict" else _LOOSE
+    return table[normalize_class(class_name)][_METRIC_INDEX[metric]]
