@@ -1,0 +1,1 @@
+"""An example COD plugin: a non-learned BEV clustering detector (``bev-cluster``)."""
