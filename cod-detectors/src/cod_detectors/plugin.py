@@ -20,3 +20,21 @@ def cod_register_detectors(register: Callable[[DetectorSpec], None]) -> None:
     """Register PointPillars, SECOND, PillarNet and CenterPoint."""
     for module in DETECTOR_MODULES:
         register(import_module(module).detector_spec())
+
+
+def cod_register_commands(cli) -> None:
+    """Add ``cod bench detectors`` (latency of every detector and preset on a KITTI-size cloud)."""
+    import click
+
+    bench = cli.commands.get("bench")
+    if bench is None:
+        return
+
+    @bench.command("detectors")
+    @click.option("--quick", is_flag=True, help="Fewer repetitions and only the tiny presets.")
+    def bench_detectors(quick: bool) -> None:
+        """Latency of every registered detector and preset on a ~120,000-point cloud (CPU)."""
+        from cod_core.cli.bench import print_rows
+        from cod_detectors.benchmark import run_benchmark
+
+        print_rows("3D detectors on CPU", run_benchmark(quick=quick))

@@ -1,0 +1,115 @@
+"""One conformance test suite, parametrized over every registered detector (timm's test_models style).
+
+A third-party detector installed as a ``cod`` plugin is collected here too and gets these checks
+for free: its presets build, forward and backward on a toy batch, Detector3D output shapes in
+training and eval mode, an empty point cloud, determinism in eval.
+"""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from cod_core.detector import Detector3D, Detector3DOutput
+from cod_core.plugins import list_detectors, registry
+from cod_core.structures import Detections3D, collate
+from cod_core.testing import toy_frames
+
+BUILTIN = {"pointpillars", "second", "pillarnet", "centerpoint"}
+DETECTOR_NAMES = sorted(spec.name for spec in list_detectors())
+CLASS_NAMES = ("Car", "Pedestrian", "Cyclist")
+
+
+def test_builtin_detectors_are_registered_without_errors() -> None:
+    assert set(DETECTOR_NAMES) >= BUILTIN
+    errors = {info.name: info.error for info in registry().plugin_infos() if info.error}
+    assert not errors
+
+
+@pytest.fixture(scope="module")
+def toy_batch():
+    torch.manual_seed(0)
+    return collate(toy_frames(2, seed=11, class_names=CLASS_NAMES), image_size=None)
+
+
+def _spec(name: str):
+    return next(spec for spec in list_detectors() if spec.name == name)
+
+
+def _check_detections(output: Detector3DOutput, batch_size: int, num_classes: int) -> None:
+    assert isinstance(output, Detector3DOutput)
+    assert len(output.detections) == batch_size
+    for det in output.detections:
+        assert isinstance(det, Detections3D)
+        assert (
+            det.boxes.shape[1] == 7
+            and det.boxes.shape[0] == det.scores.shape[0] == det.labels.shape[0]
+        )
+        assert not det.boxes.requires_grad and not det.scores.requires_grad
+        assert torch.isfinite(det.boxes).all() and torch.isfinite(det.scores).all()
+        assert det.labels.dtype == torch.int64
+        if len(det):
+            assert int(det.labels.min()) >= 0 and int(det.labels.max()) < num_classes
+            assert float(det.scores.min()) >= 0.0 and float(det.scores.max()) <= 1.0
+            assert (det.boxes[:, 3:6] > 0).all()
+
+
+@pytest.mark.parametrize("name", DETECTOR_NAMES)
+def test_every_preset_builds(name: str) -> None:
+    spec = _spec(name)
+    assert "tiny" in spec.presets and spec.description
+    for preset in spec.presets:
+        model = spec.create(preset, CLASS_NAMES)
+        assert isinstance(model, torch.nn.Module) and isinstance(model, Detector3D)
+        assert tuple(model.class_names) == CLASS_NAMES
+    with pytest.raises(KeyError, match="no preset"):
+        spec.create("no-such-preset", CLASS_NAMES)
+
+
+@pytest.mark.parametrize("name", DETECTOR_NAMES)
+def test_train_forward_backward(name: str, toy_batch) -> None:
+    torch.manual_seed(0)
+    model = _spec(name).create("tiny", CLASS_NAMES)
+    model.train()
+    output = model(toy_batch)
+    _check_detections(output, len(toy_batch), len(CLASS_NAMES))
+    params = [p for p in model.parameters() if p.requires_grad]
+    if not params:  # a non-learned detector has nothing to train
+        assert output.losses == {}
+        return
+    assert output.losses, "a learned detector must return losses when the batch has targets"
+    for key, loss in output.losses.items():
+        assert loss.dim() == 0 and torch.isfinite(loss), key
+    sum(output.losses.values()).backward()
+    grads = [p.grad for p in params if p.grad is not None]
+    assert grads and all(torch.isfinite(g).all() for g in grads)
+    assert any(g.abs().sum() > 0 for g in grads)
+
+
+@pytest.mark.parametrize("name", DETECTOR_NAMES)
+def test_eval_detections_are_deterministic(name: str, toy_batch) -> None:
+    torch.manual_seed(0)
+    model = _spec(name).create("tiny", CLASS_NAMES).eval()
+    with torch.no_grad():
+        first, second = model(toy_batch), model(toy_batch)
+    _check_detections(first, len(toy_batch), len(CLASS_NAMES))
+    for a, b in zip(first.detections, second.detections):
+        assert (
+            torch.equal(a.boxes, b.boxes)
+            and torch.equal(a.scores, b.scores)
+            and torch.equal(a.labels, b.labels)
+        )
+
+
+@pytest.mark.parametrize("name", DETECTOR_NAMES)
+def test_empty_point_cloud(name: str) -> None:
+    frames = toy_frames(2, seed=5, class_names=CLASS_NAMES)
+    frames[1].points = frames[1].points[:0]
+    batch = collate(frames, image_size=None)
+    model = _spec(name).create("tiny", CLASS_NAMES)
+    for training in (True, False):
+        model.train(training)
+        with torch.set_grad_enabled(training):
+            output = model(batch)
+        _check_detections(output, 2, len(CLASS_NAMES))
+        assert len(output.detections[1]) == 0
