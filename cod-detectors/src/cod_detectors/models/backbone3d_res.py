@@ -1,0 +1,199 @@
+"""CenterPoint's 3D sparse residual backbone (``VoxelResBackBone8x``) and its residual block.
+
+Input: a 3D :class:`SparseConvTensor` of voxel features on the grid ``[gz + 1, gy, gx]``
+(indices ``[b, z, y, x]``; the extra z layer follows OpenPCDet/SECOND). Plan (channels
+``c1..c4`` = 16, 32, 64, 128 in the published network; BN eps 1e-3, momentum 0.01):
+
+- ``conv_input``: submanifold 3³ conv ``in → c1`` (no bias) + BN + ReLU;
+- ``conv1``: 2 residual blocks at ``c1`` (stride 1);
+- ``conv2``/``conv3``: regular 3³ conv stride 2 padding 1 to ``c2``/``c3`` + BN + ReLU, then 2
+  residual blocks;
+- ``conv4``: regular 3³ conv stride 2 padding ``(0, 1, 1)`` to ``c4`` + BN + ReLU, 2 blocks;
+- ``conv_out``: regular conv ``c4 → out`` kernel ``(3, 1, 1)`` stride ``(2, 1, 1)`` padding 0
+  + BN + ReLU.
+
+x and y are downsampled 8×; z from 41 (KITTI, 0.1 m) to 2, so height compression gives
+``out × 2`` = 256 BEV channels. A residual block is two submanifold 3³ convs (with bias) + BN,
+ReLU between them, the input added before the last ReLU.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from functools import partial
+
+import torch
+from torch import nn
+
+from cod_detectors.ops.sparse import (
+    SparseConv2d,
+    SparseConv3d,
+    SparseConvTensor,
+    SparseModule,
+    SparseSequential,
+    SubMConv2d,
+    SubMConv3d,
+)
+
+#: BatchNorm of the sparse backbones (OpenPCDet's ``eps=1e-3, momentum=0.01``).
+SparseBatchNorm = partial(nn.BatchNorm1d, eps=1e-3, momentum=0.01)
+
+
+def _norm_features(norm: nn.Module, x: SparseConvTensor) -> SparseConvTensor:
+    if x.features.shape[0] == 0:
+        return x
+    return x.replace_feature(norm(x.features))
+
+
+def sparse_conv_block(
+    in_channels: int,
+    out_channels: int,
+    *,
+    ndim: int,
+    kind: str,
+    indice_key: str,
+    kernel_size: int | Sequence[int] = 3,
+    stride: int | Sequence[int] = 1,
+    padding: int | Sequence[int] = 1,
+) -> SparseSequential:
+    """Sparse conv (``kind`` ``"subm"`` or ``"regular"``, no bias) + BN + ReLU."""
+    if kind == "subm":
+        conv_cls = SubMConv3d if ndim == 3 else SubMConv2d
+        conv = conv_cls(
+            in_channels,
+            out_channels,
+            kernel_size,
+            padding=padding,
+            bias=False,
+            indice_key=indice_key,
+        )
+    elif kind == "regular":
+        conv_cls = SparseConv3d if ndim == 3 else SparseConv2d
+        conv = conv_cls(
+            in_channels,
+            out_channels,
+            kernel_size,
+            stride=stride,
+            padding=padding,
+            bias=False,
+            indice_key=indice_key,
+        )
+    else:
+        raise ValueError(f"sparse_conv_block: kind must be 'subm' or 'regular', got {kind!r}")
+    return SparseSequential(conv, SparseBatchNorm(out_channels), nn.ReLU())
+
+
+class SparseBasicBlock(SparseModule):
+    """Residual block of two submanifold 3×3(×3) convs on a 2D or 3D sparse tensor.
+
+    ``out = relu(bn2(conv2(relu(bn1(conv1(x))))) + x)``; sites and channels are unchanged.
+    """
+
+    def __init__(self, *, channels: int, ndim: int, indice_key: str) -> None:
+        super().__init__()
+        if ndim not in (2, 3):
+            raise ValueError(f"SparseBasicBlock: ndim must be 2 or 3, got {ndim}")
+        conv_cls = SubMConv3d if ndim == 3 else SubMConv2d
+        self.conv1 = conv_cls(channels, channels, 3, padding=1, bias=True, indice_key=indice_key)
+        self.bn1 = SparseBatchNorm(channels)
+        self.conv2 = conv_cls(channels, channels, 3, padding=1, bias=True, indice_key=indice_key)
+        self.bn2 = SparseBatchNorm(channels)
+        self.relu = nn.ReLU()
+
+    def forward(self, x: SparseConvTensor) -> SparseConvTensor:
+        out = _norm_features(self.bn1, self.conv1(x))
+        out = out.replace_feature(self.relu(out.features))
+        out = _norm_features(self.bn2, self.conv2(out))
+        return out.replace_feature(self.relu(out.features + x.features))
+
+
+class VoxelResBackBone8x(nn.Module):
+    """CenterPoint's residual 3D sparse backbone, 8× down in x and y (see the module docstring).
+
+    Args:
+        in_channels: voxel feature channels (4 from a mean VFE on x, y, z, intensity).
+        grid_size: voxel grid ``(gx, gy, gz)``; the sparse grid is ``[gz + 1, gy, gx]``.
+        channels: ``(c1, c2, c3, c4)`` of the four stages.
+        out_channels: channels of ``conv_out``.
+    """
+
+    def __init__(
+        self,
+        *,
+        in_channels: int,
+        grid_size: Sequence[int],
+        channels: Sequence[int] = (16, 32, 64, 128),
+        out_channels: int = 128,
+    ) -> None:
+        super().__init__()
+        if len(channels) != 4:
+            raise ValueError(f"VoxelResBackBone8x: channels needs 4 values, got {list(channels)}")
+        if len(grid_size) != 3:
+            raise ValueError(f"VoxelResBackBone8x: grid_size must be (gx, gy, gz), got {grid_size}")
+        gx, gy, gz = (int(g) for g in grid_size)
+        self.sparse_shape = [gz + 1, gy, gx]
+        c1, c2, c3, c4 = (int(c) for c in channels)
+        self.conv_input = SparseSequential(
+            SubMConv3d(in_channels, c1, 3, padding=1, bias=False, indice_key="subm1"),
+            SparseBatchNorm(c1),
+            nn.ReLU(),
+        )
+        self.conv1 = SparseSequential(
+            SparseBasicBlock(channels=c1, ndim=3, indice_key="res1"),
+            SparseBasicBlock(channels=c1, ndim=3, indice_key="res1"),
+        )
+        stages = []
+        for i, (cin, cout, pad) in enumerate(
+            [(c1, c2, 1), (c2, c3, 1), (c3, c4, (0, 1, 1))], start=2
+        ):
+            stages.append(
+                SparseSequential(
+                    sparse_conv_block(
+                        cin,
+                        cout,
+                        ndim=3,
+                        kind="regular",
+                        stride=2,
+                        padding=pad,
+                        indice_key=f"spconv{i}",
+                    ),
+                    SparseBasicBlock(channels=cout, ndim=3, indice_key=f"res{i}"),
+                    SparseBasicBlock(channels=cout, ndim=3, indice_key=f"res{i}"),
+                )
+            )
+        self.conv2, self.conv3, self.conv4 = stages
+        self.conv_out = SparseSequential(
+            SparseConv3d(
+                c4,
+                out_channels,
+                (3, 1, 1),
+                stride=(2, 1, 1),
+                padding=0,
+                bias=False,
+                indice_key="spconv_down2",
+            ),
+            SparseBatchNorm(out_channels),
+            nn.ReLU(),
+        )
+        self.out_channels = int(out_channels)
+
+    def output_spatial_shape(self) -> list[int]:
+        """``[D, H, W]`` of the output grid (spconv's output-size rule per stage)."""
+        d, h, w = self.sparse_shape
+        for pad in (1, 1, 0):  # conv2, conv3, conv4 (z padding)
+            d = (d + 2 * pad - 3) // 2 + 1
+            h, w = (h - 1) // 2 + 1, (w - 1) // 2 + 1
+        d = (d - 3) // 2 + 1
+        return [d, h, w]
+
+    def forward(
+        self, voxel_features: torch.Tensor, voxel_coords: torch.Tensor, batch_size: int
+    ) -> SparseConvTensor:
+        """``(V, C_in)`` features at ``(V, 4)`` int ``[b, z, y, x]`` → sparse output tensor."""
+        x = SparseConvTensor(voxel_features, voxel_coords.int(), self.sparse_shape, batch_size)
+        x = self.conv_input(x)
+        x = self.conv1(x)
+        x = self.conv2(x)
+        x = self.conv3(x)
+        x = self.conv4(x)
+        return self.conv_out(x)
