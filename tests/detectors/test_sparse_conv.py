@@ -362,3 +362,13 @@ def test_bad_input_is_a_clear_error() -> None:
     with pytest.raises(cs.SparseTensorError, match="too small"):
         x = cs.SparseConvTensor(torch.zeros(1, 2), indices[:1], [4, 4, 4], 1)
         cs.SparseConv3d(2, 2, 7)(x)
+
+
+def test_nested_sparse_sequential_passes_the_tensor() -> None:
+    torch.manual_seed(0)
+    inner = cs.SparseSequential(cs.SubMConv3d(4, 4, 3, bias=False), nn.ReLU())
+    outer = cs.SparseSequential(inner, cs.SubMConv3d(4, 2, 3))
+    x, _ = make_input(3, 4, seed=8)
+    y = outer(x)
+    expected = outer[1](x.replace_feature(torch.relu(inner[0](x).features)))
+    assert torch.equal(y.features, expected.features)

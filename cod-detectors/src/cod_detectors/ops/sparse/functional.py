@@ -53,7 +53,7 @@ def conv_features(
         if inverse:
             in_rows, out_rows = out_rows, in_rows
         block = torch.mm(features.index_select(0, in_rows), mats[k])
-        out = out.index_add(0, out_rows, block)
+        out.index_add_(0, out_rows, block)
     if bias is not None:
         out = out + bias
     return out

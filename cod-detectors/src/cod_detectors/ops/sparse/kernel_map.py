@@ -114,13 +114,65 @@ def _sorted_keys(indices: torch.Tensor, shape: Sequence[int]) -> tuple[torch.Ten
     return sorted_keys, order
 
 
+def _per_offset(parts: list[torch.Tensor], combine) -> torch.Tensor:
+    """Combine per-axis ``(K_d, N)`` tensors into ``(K, N)``, K row-major over the axes."""
+    out = parts[0]
+    for part in parts[1:]:
+        rows = out.shape[0] * part.shape[0]
+        out = combine(out[:, None, :], part[None, :, :]).reshape(rows, -1)
+    return out
+
+
 def _split_by_offset(
-    mask_t: torch.Tensor,
+    mask: torch.Tensor,
 ) -> tuple[torch.Tensor, torch.Tensor, list[int]]:
-    """``mask_t (K, N)`` bool → (offset ids, row ids, counts per offset), offset-major."""
-    nz = mask_t.nonzero()
-    counts = mask_t.sum(dim=1).tolist()
+    """``mask (K, N)`` bool → (offset ids, row ids, counts per offset), offset-major."""
+    nz = mask.nonzero()
+    counts = mask.sum(dim=1).tolist()
     return nz[:, 0], nz[:, 1], counts
+
+
+def _row_strides(shape: Sequence[int]) -> list[int]:
+    strides, acc = [], 1
+    for size in reversed(list(shape)):
+        strides.append(acc)
+        acc *= int(size)
+    return strides[::-1]
+
+
+def _lookup_offsets(
+    sorted_keys: torch.Tensor,
+    shifts: list[torch.Tensor],
+    kernel_last: int,
+    dilation_last: int,
+    count: int,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Positions ``(count, N)`` in ``sorted_keys`` of ``sorted_keys + shift_k`` and hit masks.
+
+    With dilation 1 along the last axis, the keys of one row of the kernel are consecutive
+    integers, so one ``searchsorted`` per kernel row suffices: the position of ``q + 1`` is
+    the position of ``q`` plus one when ``q`` is present.
+    """
+    n = sorted_keys.shape[0]
+    if dilation_last != 1 or kernel_last == 1:
+        queries = sorted_keys[None, :] + _per_offset(shifts, torch.add)[:count]
+        pos = torch.searchsorted(sorted_keys, queries)
+        safe = pos.clamp(max=n - 1)
+        return safe, (pos < n) & (sorted_keys[safe] == queries)
+    rows = count // kernel_last + 1
+    row_shift = _per_offset(shifts[:-1], torch.add)[:rows] if len(shifts) > 1 else shifts[0][:1] * 0
+    first = sorted_keys[None, :] + row_shift + shifts[-1][0]  # (rows, N): last-axis offset 0
+    pos = torch.searchsorted(sorted_keys, first)
+    positions, hits = [], []
+    for j in range(kernel_last):
+        safe = pos.clamp(max=n - 1)
+        hit = (pos < n) & (sorted_keys[safe] == first + j)
+        positions.append(safe)
+        hits.append(hit)
+        pos = pos + hit
+    stacked_pos = torch.stack(positions, dim=1).reshape(rows * kernel_last, n)[:count]
+    stacked_hit = torch.stack(hits, dim=1).reshape(rows * kernel_last, n)[:count]
+    return stacked_pos, stacked_hit
 
 
 def build_subm_map(
@@ -133,6 +185,8 @@ def build_subm_map(
 
     Offsets ``k`` and ``K - 1 - k`` are mirror images, so only the first half is searched:
     pair ``(i -> o)`` at offset ``k`` gives pair ``(o -> i)`` at offset ``K - 1 - k``.
+    Bounds checks and key shifts are separable per axis, so only ``(K, N)`` additions and
+    one ``searchsorted`` of ``K / 2 * N`` keys are done.
     """
     if any(k % 2 == 0 for k in ksize):
         raise SparseTensorError(f"submanifold conv needs odd kernel sizes, got {list(ksize)}")
@@ -146,20 +200,21 @@ def build_subm_map(
     n = indices.shape[0]
     if centre > 0 and n > 0:
         sorted_keys, order = _sorted_keys(indices, shape)
-        offsets = kernel_offsets(ksize, device)[:centre]
-        half = torch.tensor([k // 2 for k in ksize], device=device)
-        dil = torch.tensor(list(dilation), device=device)
-        deltas = (offsets - half) * dil  # (c, D)
-        idx = indices.long()
-        nb = idx[:, None, 1:] + deltas[None]  # (N, c, D)
-        bound = torch.tensor(shape, device=device)
-        valid = ((nb >= 0) & (nb < bound)).all(dim=-1)  # (N, c)
-        queries = linearize(idx[:, None, 0], nb, shape)
-        pos = torch.searchsorted(sorted_keys, queries).clamp_(max=n - 1)
-        found = valid & (sorted_keys[pos] == queries)
-        neighbour = order[pos]  # (N, c): input row at offset k of output row
-        k_ids, out_rows, counts = _split_by_offset(found.T)
-        in_rows = neighbour[out_rows, k_ids]
+        idx = indices.long()[order]  # sites in key order: every query row below is sorted
+        strides = _row_strides(shape)
+        shifts, inside = [], []
+        for d, (k, dil, size, stride) in enumerate(zip(ksize, dilation, shape, strides)):
+            delta = (torch.arange(k, device=device) - k // 2) * int(dil)  # (K_d,)
+            pos = idx[None, :, 1 + d] + delta[:, None]  # (K_d, N)
+            inside.append((pos >= 0) & (pos < size))
+            shifts.append((delta * stride)[:, None])
+        valid = _per_offset(inside, torch.logical_and)[:centre]  # (c, N)
+        pos, hit = _lookup_offsets(sorted_keys, shifts, ksize[-1], int(dilation[-1]), centre)
+        found = valid & hit
+        k_ids, sorted_rows = _split_by_offset(found)[:2]
+        counts = found.sum(dim=1).tolist()
+        out_rows = order[sorted_rows]
+        in_rows = order[pos[k_ids, sorted_rows]]
         out_split = torch.split(out_rows, counts)
         in_split = torch.split(in_rows, counts)
         mirrored = []
@@ -193,20 +248,33 @@ def build_regular_map(
     padding: Sequence[int],
     dilation: Sequence[int],
 ) -> KernelMap:
-    """Regular (strided) kernel map of ``indices (N, 1 + D)``; output sites sorted by key."""
+    """Regular (strided) kernel map of ``indices (N, 1 + D)``; output sites sorted by key.
+
+    ``o * s = i + p - k * d`` is solved per axis (``(K_d, N)``), then combined over axes.
+    """
     shape = [int(s) for s in spatial_shape]
     out_shape = conv_output_shape(shape, ksize, stride, padding, dilation)
     device = indices.device
     idx = indices.long()
-    offsets = kernel_offsets(ksize, device) * torch.tensor(list(dilation), device=device)
-    pad = torch.tensor(list(padding), device=device)
-    st = torch.tensor(list(stride), device=device)
-    t = idx[:, None, 1:] + pad - offsets[None]  # (N, K, D): o * s
-    o = torch.div(t, st, rounding_mode="floor")
-    out_bound = torch.tensor(out_shape, device=device)
-    valid = ((o * st == t) & (o >= 0) & (o < out_bound)).all(dim=-1)  # (N, K)
-    k_ids, in_rows, counts = _split_by_offset(valid.T)
-    out_keys = linearize(idx[in_rows, 0], o[in_rows, k_ids], out_shape)
+    parts, oks = [], []
+    for d, (k, st, p, dil, size, row) in enumerate(
+        zip(ksize, stride, padding, dilation, out_shape, _row_strides(out_shape))
+    ):
+        t = idx[None, :, 1 + d] + p - (torch.arange(k, device=device) * int(dil))[:, None]
+        if st == 1:
+            o, ok = t, (t >= 0) & (t < size)
+        else:
+            o = torch.div(t, int(st), rounding_mode="floor")
+            ok = (o * int(st) == t) & (o >= 0) & (o < size)
+        parts.append(o * row)
+        oks.append(ok)
+    valid = _per_offset(oks, torch.logical_and)  # (K, N)
+    k_ids, in_rows, counts = _split_by_offset(valid)
+    offset_key = _per_offset(parts, torch.add)
+    out_size = 1
+    for size in out_shape:
+        out_size *= size
+    out_keys = idx[in_rows, 0] * out_size + offset_key[k_ids, in_rows]
     unique_keys, out_rows = torch.unique(out_keys, sorted=True, return_inverse=True)
     out_indices = delinearize(unique_keys, out_shape)
     in_split = torch.split(in_rows, counts)

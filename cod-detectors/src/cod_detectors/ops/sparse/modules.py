@@ -21,6 +21,7 @@ or ``[batch, y, x]`` (2D).
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Sequence
 
 import torch
@@ -291,7 +292,7 @@ class SparseInverseConv3d(_SparseInverseConvNd):
     ndim = 3
 
 
-class SparseSequential(nn.Sequential):
+class SparseSequential(SparseModule, nn.Sequential):
     """``nn.Sequential`` over a :class:`SparseConvTensor`.
 
     Sparse modules (ours, or spconv's) receive the tensor; any other module receives the
@@ -319,5 +320,6 @@ class ToDense(SparseModule):
 
 
 def _is_spconv_module(module: nn.Module) -> bool:
-    cls_module = type(module).__module__
-    return cls_module.startswith("spconv.") and hasattr(module, "indice_key")
+    """Whether ``module`` is one of spconv's sparse modules (without importing spconv)."""
+    spconv_modules = sys.modules.get("spconv.pytorch.modules")
+    return spconv_modules is not None and isinstance(module, spconv_modules.SparseModule)
