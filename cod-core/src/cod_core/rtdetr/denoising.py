@@ -19,7 +19,7 @@ from .box_ops import box_cxcywh_to_xyxy, box_xyxy_to_cxcywh, inverse_sigmoid
 from .outputs import DenoisingMeta
 from .targets import DetectionTarget
 
-__all__ = ["DenoisingQueries", "build_denoising_queries"]
+__all__ = ["DenoisingQueries", "build_denoising_queries", "jitter_box_corners"]
 
 
 @dataclass(kw_only=True)
@@ -32,6 +32,31 @@ class DenoisingQueries:
     reference_logits: Tensor
     labels: Tensor
     meta: DenoisingMeta
+
+
+def jitter_box_corners(
+    boxes: Tensor,
+    negative: Tensor,
+    box_noise_scale: float = 1.0,
+    generator: torch.Generator | None = None,
+) -> Tensor:
+    """Noised corners ``(..., 4)`` xyxy (not clipped) of ``boxes (..., 4)`` cxcywh.
+
+    Every corner coordinate moves by ``± u · half_size · box_noise_scale`` (half the box
+    width for x, height for y) with ``u ~ U[0, 1)`` where ``negative (...)`` is False and
+    ``u ~ U[1, 2)`` where it is True. A negative box may come out inverted (x1 > x2); it then
+    collapses to zero size once converted back to cxcywh.
+    """
+    corners = box_cxcywh_to_xyxy(boxes)
+    half = boxes[..., 2:] * (0.5 * box_noise_scale)
+    half = torch.cat([half, half], dim=-1)
+    sign = (
+        torch.randint(0, 2, tuple(boxes.shape), generator=generator, device=boxes.device) * 2.0
+        - 1.0
+    )
+    u = torch.rand(tuple(boxes.shape), generator=generator, device=boxes.device)
+    u = u + negative[..., None].to(u.dtype)
+    return corners + sign * u * half
 
 
 def build_denoising_queries(
@@ -93,15 +118,8 @@ def build_denoising_queries(
         labels = torch.where(flip, random_labels, labels)
 
     if box_noise_scale > 0:
-        corners = box_cxcywh_to_xyxy(boxes)
-        half = (boxes[..., 2:] * 0.5).repeat(1, 1, 2) * box_noise_scale
-        sign = (
-            torch.randint(0, 2, tuple(boxes.shape), generator=generator, device=device) * 2.0 - 1.0
-        )
-        part = rand(tuple(boxes.shape))
-        part = (part + 1.0) * negative + part * (1.0 - negative)
-        corners = (corners + sign * part * half).clamp(0.0, 1.0)
-        boxes = box_xyxy_to_cxcywh(corners)
+        corners = jitter_box_corners(boxes, negative[..., 0] > 0, box_noise_scale, generator)
+        boxes = box_xyxy_to_cxcywh(corners.clamp(0.0, 1.0))
     reference_logits = inverse_sigmoid(boxes)
 
     meta = DenoisingMeta(
