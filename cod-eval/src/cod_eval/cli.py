@@ -77,9 +77,9 @@ def _clean_errors() -> Iterator[None]:
         raise click.ClickException(str(err)) from None
 
 
-def _print_messages(console: Console, messages: list[str]) -> None:
+def _print_messages(messages: list[str]) -> None:
     for message in messages:
-        console.print(f"[yellow]Warning:[/yellow] {message}", highlight=False)
+        click.echo(f"Warning: {message}", err=True)
 
 
 _gt_arg = click.argument(
@@ -175,7 +175,7 @@ def kitti_command(
             overlaps=overlaps,
             on_frame=on_frame,
         )
-    _print_messages(console, result.messages)
+    _print_messages(result.messages)
     out = Console()
     for table in kitti_tables(result, variant=variant):
         out.print(table)
@@ -239,7 +239,7 @@ def cp_command(
             difficulty=difficulty,
             on_frame=on_frame,
         )
-    _print_messages(console, result.messages)
+    _print_messages(result.messages)
     out = Console()
     for table in cp_tables(result):
         out.print(table)
