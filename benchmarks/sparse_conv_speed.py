@@ -69,14 +69,15 @@ def backbone(lib: ModuleType, in_channels: int = 4) -> nn.Module:
     )
 
 
-def _median_ms(fn, repeats: int) -> float:
+def _times_ms(fn, repeats: int) -> tuple[float, float]:
+    """(median, minimum) wall time in ms; the minimum is the least disturbed by other load."""
     fn()  # warm-up
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
         fn()
         times.append((time.perf_counter() - start) * 1e3)
-    return statistics.median(times)
+    return statistics.median(times), min(times)
 
 
 def _canonical(indices: torch.Tensor, features: torch.Tensor):
@@ -129,8 +130,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
         same_sites = io.shape == it.shape and bool(torch.equal(io, it))
         max_diff = (fo - ft).abs().max().item() if same_sites else float("nan")
         torch.set_num_threads(args.threads)
-        t_ours = _median_ms(run_ours, args.repeats)
-        t_theirs = _median_ms(run_theirs, args.repeats)
+        t_ours, min_ours = _times_ms(run_ours, args.repeats)
+        t_theirs, min_theirs = _times_ms(run_theirs, args.repeats)
     rows = [
         {
             "input": source,
@@ -139,18 +140,20 @@ def main(argv: list[str] | None = None) -> list[dict]:
             "threads": args.threads,
             "torch_ms": t_ours,
             "spconv_ms": t_theirs,
+            "torch_min_ms": min_ours,
+            "spconv_min_ms": min_theirs,
             "ratio": t_ours / t_theirs,
+            "ratio_min": min_ours / min_theirs,
             "same_sites": same_sites,
             "max_abs_diff": max_diff,
         }
     ]
     print(f"SECOND VoxelBackBone8x forward, {source}, {indices.shape[0]} voxels, grid {shape}")
-    print(f"{'backend':<10}{'median ms':>12}")
-    print(f"{'torch':<10}{t_ours:>12.1f}")
-    print(f"{'spconv':<10}{t_theirs:>12.1f}")
-    print(
-        f"ratio torch/spconv = {t_ours / t_theirs:.2f} ({args.threads} threads, {args.repeats} runs)"
-    )
+    print(f"{args.threads} threads, {args.repeats} runs")
+    print(f"{'backend':<10}{'median ms':>12}{'min ms':>10}")
+    print(f"{'torch':<10}{t_ours:>12.1f}{min_ours:>10.1f}")
+    print(f"{'spconv':<10}{t_theirs:>12.1f}{min_theirs:>10.1f}")
+    print(f"ratio torch/spconv: median {t_ours / t_theirs:.2f}, min {min_ours / min_theirs:.2f}")
     print(f"output sites identical: {same_sites}, max |diff| = {max_diff:.2e}")
     return rows
 

@@ -67,23 +67,25 @@ def grid_size(voxel_size: Sequence[float], point_cloud_range: Sequence[float]) -
 def _point_voxels(
     points: torch.Tensor, voxel_size: Sequence[float], point_cloud_range: Sequence[float]
 ) -> tuple[torch.Tensor, torch.Tensor, list[int]]:
-    """Per point ``[x, y, z]`` voxel ints ``(N, 3)`` int64 and a validity mask ``(N,)``."""
+    """Per point ``[x, y, z]`` voxel ``(N, 3)`` as floats and a validity mask ``(N,)``.
+
+    A NaN or infinite coordinate fails the range test (every comparison with NaN is False),
+    so it needs no separate check; its (meaningless) cell must be masked by the caller.
+    """
     low, size, grid = _params(points, voxel_size, point_cloud_range)
-    xyz = points[:, :3]
-    finite = torch.isfinite(xyz).all(dim=1)
-    scaled = torch.floor((torch.where(finite[:, None], xyz, low) - low) / size)
+    scaled = torch.floor((points[:, :3] - low) / size)
     bound = torch.tensor(grid, dtype=scaled.dtype, device=points.device)
-    valid = finite & ((scaled >= 0) & (scaled < bound)).all(dim=1)
-    return scaled.to(torch.int64), valid, grid
+    valid = ((scaled >= 0) & (scaled < bound)).all(dim=1)
+    return scaled, valid, grid
 
 
 def dynamic_voxelize(
     points: torch.Tensor, voxel_size: Sequence[float], point_cloud_range: Sequence[float]
 ) -> torch.Tensor:
     """Voxel of every point: ``(N, 3)`` int32 ``[z, y, x]``, all ``-1`` for a dropped point."""
-    cells, valid, _ = _point_voxels(points, voxel_size, point_cloud_range)
-    coords = cells.flip(1).to(torch.int32)
-    return torch.where(valid[:, None], coords, torch.full_like(coords, -1))
+    scaled, valid, _ = _point_voxels(points, voxel_size, point_cloud_range)
+    coords = torch.where(valid[:, None], scaled.flip(1), -1.0)
+    return coords.to(torch.int32)
 
 
 def hard_voxelize(
@@ -106,34 +108,39 @@ def hard_voxelize(
             f" ({max_voxels}) must be >= 1"
         )
     max_points, max_voxels = int(max_points_per_voxel), int(max_voxels)
-    cells, valid, grid = _point_voxels(points, voxel_size, point_cloud_range)
+    scaled, valid, grid = _point_voxels(points, voxel_size, point_cloud_range)
     device = points.device
     point_ids = valid.nonzero().squeeze(1)  # input order
-    cells = cells[point_ids]
+    # int32 keys sort about twice as fast; the grid of any KITTI preset fits
+    key_dtype = torch.int32 if grid[0] * grid[1] * grid[2] < 2**31 else torch.int64
+    cells = scaled.index_select(0, point_ids).to(key_dtype)
     keys = (cells[:, 2] * grid[1] + cells[:, 1]) * grid[0] + cells[:, 0]
     sorted_keys, order = torch.sort(keys, stable=True)  # equal keys keep input order
     n = sorted_keys.numel()
     starts_mask = torch.ones(n, dtype=torch.bool, device=device)
     if n > 1:
-        starts_mask[1:] = sorted_keys[1:] != sorted_keys[:-1]
+        torch.ne(sorted_keys[1:], sorted_keys[:-1], out=starts_mask[1:])
     group_starts = starts_mask.nonzero().squeeze(1)  # (U,) positions in sorted order
     group_of = torch.cumsum(starts_mask, 0) - 1  # (n,) group id of each sorted point
-    slot = torch.arange(n, device=device) - group_starts[group_of]  # rank inside its voxel
-    first_point = order[group_starts]  # (U,) earliest point (row in point_ids) of each voxel
+    slot = torch.arange(n, device=device) - group_starts.index_select(0, group_of)  # in voxel
+    first_point = order.index_select(0, group_starts)  # (U,) earliest point of each voxel
     voxel_order = torch.argsort(first_point)  # voxels by first appearance
     voxel_rank = torch.empty_like(voxel_order)
-    voxel_rank[voxel_order] = torch.arange(voxel_order.numel(), device=device)
+    voxel_rank.index_copy_(0, voxel_order, torch.arange(voxel_order.numel(), device=device))
     num_voxels = min(voxel_order.numel(), max_voxels)
-    rank_of = voxel_rank[group_of]  # (n,)
-    keep = (rank_of < num_voxels) & (slot < max_points)
-    voxels = points.new_zeros((num_voxels, max_points, points.shape[1]))
-    src = point_ids[order[keep]]
-    voxels[rank_of[keep], slot[keep]] = points[src]
-    counts = torch.diff(torch.cat([group_starts, group_starts.new_tensor([n])]))
+    rank_of = voxel_rank.index_select(0, group_of)  # (n,)
+    keep = ((rank_of < num_voxels) & (slot < max_points)).nonzero().squeeze(1)
+    channels = points.shape[1]
+    voxels = points.new_zeros((num_voxels * max_points, channels))
+    target = rank_of.index_select(0, keep) * max_points + slot.index_select(0, keep)
+    source_rows = point_ids.index_select(0, order.index_select(0, keep))
+    voxels.index_copy_(0, target, points.index_select(0, source_rows))
+    counts = torch.diff(group_starts, append=group_starts.new_tensor([n]))
     kept_groups = voxel_order[:num_voxels]
-    num_points = counts[kept_groups].clamp(max=max_points).to(torch.int32)
-    coords = cells[order[group_starts[kept_groups]]].flip(1).to(torch.int32)
-    return voxels, coords, num_points
+    num_points = counts.index_select(0, kept_groups).clamp(max=max_points).to(torch.int32)
+    first_rows = order.index_select(0, group_starts.index_select(0, kept_groups))
+    coords = cells.index_select(0, first_rows).flip(1).to(torch.int32)
+    return voxels.view(num_voxels, max_points, channels), coords, num_points
 
 
 def batch_hard_voxelize(
