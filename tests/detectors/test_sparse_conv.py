@@ -372,3 +372,37 @@ def test_nested_sparse_sequential_passes_the_tensor() -> None:
     y = outer(x)
     expected = outer[1](x.replace_feature(torch.relu(inner[0](x).features)))
     assert torch.equal(y.features, expected.features)
+
+
+@pytest.mark.parametrize(
+    ("cls", "kwargs", "dense_kwargs"),
+    [
+        (cs.SubMConv3d, dict(kernel_size=3), dict(padding=1)),
+        (cs.SparseConv3d, dict(kernel_size=3, stride=2, padding=1), dict(stride=2, padding=1)),
+        (cs.SparseConv2d, dict(kernel_size=3, stride=1, dilation=2), dict(dilation=2)),
+    ],
+)
+def test_fully_active_grid_equals_dense_conv_and_its_gradients(cls, kwargs, dense_kwargs) -> None:
+    """On a grid with every site active, the sparse conv is the dense conv (values and grads)."""
+    torch.manual_seed(0)
+    ndim = cls.ndim
+    shape = [5, 6, 7][:ndim] if ndim == 3 else [8, 9]
+    grids = torch.meshgrid(*[torch.arange(s) for s in shape], indexing="ij")
+    coords = torch.stack([g.reshape(-1) for g in grids], 1)
+    indices = torch.cat([torch.zeros_like(coords[:, :1]), coords], 1).to(torch.int32)
+    features = torch.randn(indices.shape[0], 3, dtype=torch.float64, requires_grad=True)
+    conv = cls(3, 4, backend="torch", **kwargs).double()
+    out = conv(cs.SparseConvTensor(features, indices, shape, 1))
+    dense_in = features.t().reshape(1, 3, *shape)
+    # KRSC (out, *k, in) -> torch's (out, in, *k)
+    weight = conv.weight.permute(0, ndim + 1, *range(1, ndim + 1))
+    conv_fn = torch.nn.functional.conv3d if ndim == 3 else torch.nn.functional.conv2d
+    expected = conv_fn(dense_in, weight, conv.bias, **dense_kwargs)
+    assert list(expected.shape[2:]) == out.spatial_shape
+    assert out.features.shape[0] == expected[0, 0].numel()  # every output site is active
+    torch.testing.assert_close(out.dense(), expected)
+    grad = torch.randn_like(expected)
+    got = torch.autograd.grad(out.dense(), (features, conv.weight, conv.bias), grad)
+    want = torch.autograd.grad(expected, (features, conv.weight, conv.bias), grad)
+    for g, w in zip(got, want):
+        torch.testing.assert_close(g, w)

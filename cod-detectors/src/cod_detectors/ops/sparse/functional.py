@@ -2,13 +2,18 @@
 
 Weights are in spconv 2.x's KRSC layout, ``(out_channels, *kernel_size, in_channels)``: the
 weight of kernel offset ``k`` (row-major over the kernel) maps input channels to output
-channels as ``weight[:, k..., :]`` ``(out, in)``. Everything here is differentiable by
-torch autograd (``index_select``, ``mm`` and ``index_add``).
+channels as ``weight[:, k..., :]`` ``(out, in)``.
+
+The convolution is a ``torch.autograd.Function`` with a hand-written backward (the same
+gather → matmul → scatter-add with the roles of the rows swapped), so that backward keeps one
+gradient buffer per tensor instead of one per kernel offset. It is differentiable once
+(no double backward), which is what training needs.
 """
 
 from __future__ import annotations
 
 import torch
+from torch.autograd.function import once_differentiable
 
 from cod_detectors.ops.sparse.kernel_map import KernelMap
 
@@ -17,6 +22,62 @@ def offset_matrices(weight: torch.Tensor) -> torch.Tensor:
     """KRSC ``(out, *kernel, in)`` weight → ``(K, in, out)`` matrices, one per kernel offset."""
     out_channels, in_channels = weight.shape[0], weight.shape[-1]
     return weight.reshape(out_channels, -1, in_channels).permute(1, 2, 0)
+
+
+def _pairs(kernel_map: KernelMap, inverse: bool):
+    for k, in_rows, out_rows in kernel_map.pairs:
+        yield (k, out_rows, in_rows) if inverse else (k, in_rows, out_rows)
+
+
+def _identity(kernel_map: KernelMap, inverse: bool) -> int | None:
+    return None if inverse else kernel_map.identity_offset
+
+
+class _SparseConvFunction(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, features, weight, kernel_map: KernelMap, inverse: bool):
+        mats = offset_matrices(weight)
+        num_out = kernel_map.num_in if inverse else kernel_map.num_out
+        centre = _identity(kernel_map, inverse)
+        if centre is not None:
+            out = torch.mm(features, mats[centre])
+        else:
+            out = features.new_zeros((num_out, weight.shape[0]))
+        for k, in_rows, out_rows in _pairs(kernel_map, inverse):
+            out.index_add_(0, out_rows, torch.mm(features.index_select(0, in_rows), mats[k]))
+        ctx.save_for_backward(features, weight)
+        ctx.kernel_map = kernel_map
+        ctx.inverse = inverse
+        return out
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad_out):
+        features, weight = ctx.saved_tensors
+        kernel_map, inverse = ctx.kernel_map, ctx.inverse
+        need_features, need_weight = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
+        grad_out = grad_out.contiguous()
+        mats = offset_matrices(weight)
+        grad_mats = torch.zeros_like(mats) if need_weight else None
+        grad_features = None
+        centre = _identity(kernel_map, inverse)
+        if need_features:
+            if centre is not None:
+                grad_features = torch.mm(grad_out, mats[centre].t())
+            else:
+                grad_features = torch.zeros_like(features)
+        if need_weight and centre is not None:
+            grad_mats[centre] = torch.mm(features.t(), grad_out)
+        for k, in_rows, out_rows in _pairs(kernel_map, inverse):
+            g = grad_out.index_select(0, out_rows)
+            if need_features:
+                grad_features.index_add_(0, in_rows, torch.mm(g, mats[k].t()))
+            if need_weight:
+                grad_mats[k] = torch.mm(features.index_select(0, in_rows).t(), g)
+        grad_weight = None
+        if need_weight:
+            grad_weight = grad_mats.permute(2, 0, 1).reshape(weight.shape)
+        return grad_features, grad_weight, None, None
 
 
 def conv_features(
@@ -42,18 +103,7 @@ def conv_features(
         ``(N_out, C_out)`` features, rows of ``kernel_map.out_indices`` (``.indices`` when
         ``inverse``).
     """
-    mats = offset_matrices(weight)
-    num_out = kernel_map.num_in if inverse else kernel_map.num_out
-    out_channels = weight.shape[0]
-    if kernel_map.identity_offset is not None and not inverse:
-        out = torch.mm(features, mats[kernel_map.identity_offset])
-    else:
-        out = features.new_zeros((num_out, out_channels))
-    for k, in_rows, out_rows in kernel_map.pairs:
-        if inverse:
-            in_rows, out_rows = out_rows, in_rows
-        block = torch.mm(features.index_select(0, in_rows), mats[k])
-        out.index_add_(0, out_rows, block)
+    out = _SparseConvFunction.apply(features.contiguous(), weight, kernel_map, inverse)
     if bias is not None:
         out = out + bias
     return out
