@@ -187,3 +187,44 @@ def test_malformed_result_in_folder_names_the_file(tmp_path: Path) -> None:
         warnings.simplefilter("error")
         with pytest.raises(KittiFormatError, match=r"000000\.txt:1: column 16 \(score\)"):
             load_kitti_dirs(gt, out)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        RESULT + " " + RESULT,  # two records on one line
+        RESULT + " 0.5\n" + " ".join(RESULT.split()[:-1]),  # 17 then 15 columns
+        RESULT.replace("Car", "nan", 1) + " 1\n" + " ".join(RESULT.split()[:-1]),
+    ],
+)
+def test_misaligned_lines_in_a_folder_are_reported(tmp_path: Path, bad: str) -> None:
+    """The folder loader tokenizes whole files; a shifted line must still be an error."""
+    gt, out = _folders(
+        tmp_path,
+        {"000000": (LABEL + "\n", RESULT + "\n"), "000001": (LABEL + "\n", bad + "\n")},
+    )
+    with pytest.raises(KittiFormatError, match=r"000001\.txt:\d: expected 16 columns"):
+        load_kitti_dirs(gt, out)
+
+
+def test_folder_loader_equals_single_file_reader(shared_dir: Path) -> None:
+    fixture = shared_dir / "fixtures" / "kitti_eval"
+    loaded = load_kitti_dirs(fixture / "label_2", fixture / "results")
+    for k in (0, 17, 299):
+        fid = loaded.frame_ids[k]
+        for objs, path, kind in (
+            (loaded.gt[k], fixture / "label_2" / f"{fid}.txt", "label"),
+            (loaded.dt[k], fixture / "results" / "data" / f"{fid}.txt", "result"),
+        ):
+            ref = read_kitti_file(path, kind=kind)  # type: ignore[arg-type]
+            assert list(objs.names) == list(ref.names)
+            for name in ("truncation", "occlusion", "alpha", "bbox", "dimensions", "location"):
+                np.testing.assert_array_equal(getattr(objs, name), getattr(ref, name))
+
+
+def test_folder_loader_skips_blank_lines(tmp_path: Path) -> None:
+    gt, out = _folders(
+        tmp_path, {"000000": ("\n" + LABEL + "\n  \n", RESULT + "\n\n \t\n" + RESULT)}
+    )
+    loaded = load_kitti_dirs(gt, out)
+    assert len(loaded.gt[0]) == 1 and len(loaded.dt[0]) == 2

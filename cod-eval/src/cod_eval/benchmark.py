@@ -62,13 +62,20 @@ def _full_protocol(gt: Sequence[KittiObjects], dt: Sequence[KittiObjects]) -> No
     evaluate_cp_frames(gt, dt)
 
 
-def _timed(fn, repeats: int) -> list[float]:
-    times = []
+def _timed(fn, repeats: int) -> dict[str, float]:
+    """Best and median wall seconds, and median CPU seconds of this process (the CPU
+    figure is what a busy shared machine distorts least)."""
+    wall, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - start)
-    return times
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return {
+        "best": min(wall),
+        "median": statistics.median(wall),
+        "cpu_median": statistics.median(cpu),
+    }
 
 
 def run_benchmark(
@@ -106,8 +113,8 @@ def run_benchmark(
         "frames": n_frames,
         "gt_objects": sum(len(g) for g in gt),
         "result_lines": sum(len(d) for d in dt),
-        "in_memory_s": {"best": min(memory_times), "median": statistics.median(memory_times)},
-        "from_files_s": {"best": min(file_times), "median": statistics.median(file_times)},
+        "in_memory_s": memory_times,
+        "from_files_s": file_times,
         "peak_traced_mib": traced_peak / 2**20,
         "max_rss_mib": max_rss_kib / 1024,
         "cpu_count": os.cpu_count(),

@@ -7,16 +7,19 @@ many there were is reported once (``LoadedFrames.missing_results``), not per fra
 
 from __future__ import annotations
 
+import os
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from cod_eval.kitti_format import (
+    FileKind,
     KittiFormatError,
     KittiObjects,
-    objects_from_values,
-    parse_kitti_text,
+    parse_kitti_files,
     read_text,
 )
 
@@ -86,6 +89,29 @@ def _label_path(gt_dir: Path, frame_id: str) -> Path:
     return path
 
 
+def _read_label(gt_dir: Path, frame_id: str) -> tuple[Path, str]:
+    path = gt_dir / f"{frame_id}.txt"
+    try:
+        return path, read_text(path)
+    except FileNotFoundError:
+        path = _label_path(gt_dir, frame_id)
+        if not path.is_file():
+            raise KittiFormatError(f"{path}: label file of frame {frame_id!r} not found") from None
+        return path, read_text(path)
+
+
+def _objects(
+    stems: list[str], paths: list[str], texts: list[str], kind: FileKind
+) -> list[KittiObjects]:
+    names, values, counts = parse_kitti_files(list(zip(paths, texts)), kind=kind)
+    ends = np.cumsum(counts)
+    starts = ends - counts
+    return [
+        KittiObjects.from_columns(stem, names[a:b], values[a:b], kind=kind, source=path)
+        for stem, path, a, b in zip(stems, paths, starts.tolist(), ends.tolist())
+    ]
+
+
 def load_kitti_dirs(
     gt_dir: str | Path,
     result_dir: str | Path,
@@ -95,7 +121,7 @@ def load_kitti_dirs(
 ) -> LoadedFrames:
     """Read ground truth and results of all frames (or those of ``split``).
 
-    ``on_frame(i, n)`` is called after each frame (for progress bars). Raises
+    ``on_frame(i, n)`` is called after each frame is read (for progress bars). Raises
     :class:`KittiFormatError` for a missing label file or a malformed line. Warns with
     :class:`NoResultsWarning` if the result folder holds no ``.txt`` file at all.
     """
@@ -104,41 +130,38 @@ def load_kitti_dirs(
     if not gt_dir.is_dir():
         raise KittiFormatError(f"{gt_dir}: ground-truth label folder not found")
     res_dir = resolve_result_dir(result_dir)
-    loaded = LoadedFrames(frame_ids=[], gt=[], dt=[])
-    if not any(res_dir.glob("*.txt")):
+    result_files = {name for name in os.listdir(res_dir) if name.endswith(".txt")}
+    messages = []
+    if not result_files:
         message = (
             f"{res_dir}: no result files (*.txt); every frame counts as without detections, "
             "so every AP is 0"
         )
         warnings.warn(message, NoResultsWarning, stacklevel=2)
-        loaded.messages.append(message)
+        messages.append(message)
     n = len(frame_ids)
+    stems, gt_paths, gt_texts = [], [], []
+    dt_stems, dt_paths, dt_texts = [], [], []
     for i, frame_id in enumerate(frame_ids):
-        label_path = _label_path(gt_dir, frame_id)
-        if not label_path.is_file():
-            raise KittiFormatError(f"{label_path}: label file of frame {frame_id!r} not found")
-        names, values = parse_kitti_text(read_text(label_path), path=str(label_path), kind="label")
+        label_path, text = _read_label(gt_dir, frame_id)
         stem = label_path.stem
-        loaded.gt.append(
-            objects_from_values(stem, names, values, kind="label", source=str(label_path))
-        )
-        result_path = res_dir / f"{stem}.txt"
-        if result_path.is_file():
-            names, values = parse_kitti_text(
-                read_text(result_path), path=str(result_path), kind="result"
-            )
-            loaded.dt.append(
-                objects_from_values(stem, names, values, kind="result", source=str(result_path))
-            )
-        else:
-            loaded.dt.append(KittiObjects.empty(stem, with_score=True))
-            loaded.missing_results.append(stem)
-        loaded.frame_ids.append(stem)
+        stems.append(stem)
+        gt_paths.append(str(label_path))
+        gt_texts.append(text)
+        if f"{stem}.txt" in result_files:
+            result_path = res_dir / f"{stem}.txt"
+            dt_stems.append(stem)
+            dt_paths.append(str(result_path))
+            dt_texts.append(read_text(result_path))
         if on_frame is not None:
             on_frame(i + 1, n)
-    if loaded.missing_results and len(loaded.missing_results) < n:
-        loaded.messages.append(
-            f"{len(loaded.missing_results)} of {n} frames have no result file in {res_dir} "
+    gt = _objects(stems, gt_paths, gt_texts, "label")
+    found = dict(zip(dt_stems, _objects(dt_stems, dt_paths, dt_texts, "result")))
+    dt = [found.get(stem) or KittiObjects.empty(stem, with_score=True) for stem in stems]
+    missing = [stem for stem in stems if stem not in found]
+    if missing and len(missing) < n:
+        messages.append(
+            f"{len(missing)} of {n} frames have no result file in {res_dir} "
             "and count as frames without detections"
         )
-    return loaded
+    return LoadedFrames(frame_ids=stems, gt=gt, dt=dt, missing_results=missing, messages=messages)

@@ -34,6 +34,7 @@ __all__ = [
     "KittiFormatError",
     "KittiObjects",
     "format_kitti_lines",
+    "parse_kitti_files",
     "parse_kitti_text",
     "read_kitti_file",
 ]
@@ -126,6 +127,32 @@ class KittiObjects:
         return int(self.names.shape[0])
 
     @classmethod
+    def from_columns(
+        cls,
+        frame_id: str,
+        names: np.ndarray,
+        values: np.ndarray,
+        *,
+        kind: FileKind,
+        source: str | None = None,
+    ) -> KittiObjects:
+        """Objects from parsed columns: ``names`` (N,) str and ``values`` (N, C - 1) float64
+        as returned by :func:`parse_kitti_text` (already validated, so no checks here)."""
+        obj = cls.__new__(cls)
+        obj.frame_id = frame_id
+        obj.names = names
+        obj.truncation = values[:, 0]
+        obj.occlusion = values[:, 1].astype(np.int64)
+        obj.alpha = values[:, 2]
+        obj.bbox = values[:, 3:7]
+        obj.dimensions = values[:, 7:10]
+        obj.location = values[:, 10:13]
+        obj.rotation_y = values[:, 13]
+        obj.score = values[:, 14] if kind == "result" else None
+        obj.source = source
+        return obj
+
+    @classmethod
     def empty(cls, frame_id: str, *, with_score: bool = False) -> KittiObjects:
         """A frame without objects (``with_score`` for a result frame)."""
         return cls(
@@ -165,15 +192,8 @@ def _locate_bad_number(path: str, rows: list[list[str]], line_nos: list[int]) ->
     return KittiFormatError(f"{path}: could not parse numbers")  # pragma: no cover
 
 
-def parse_kitti_text(text: str, *, path: str, kind: FileKind) -> tuple[list[str], np.ndarray]:
-    """Parse the text of one KITTI file.
-
-    Returns the class names and an ``(N, C - 1)`` float64 array of the numeric columns
-    (C = 15 for labels, 16 for results). Blank lines are skipped. Raises
-    :class:`KittiFormatError` (naming ``path`` and the 1-based line number) for a wrong
-    column count, a non-numeric field, NaN or infinity, or a negative box size (the KITTI
-    "not given" size ``-1 -1 -1`` is accepted).
-    """
+def _split_rows(text: str, *, path: str, kind: FileKind) -> tuple[list[list[str]], list[int]]:
+    """Non-blank lines split into fields, with their 1-based line numbers; checks columns."""
     ncols = _NUM_COLUMNS[kind]
     rows: list[list[str]] = []
     line_nos: list[int] = []
@@ -189,6 +209,20 @@ def parse_kitti_text(text: str, *, path: str, kind: FileKind) -> tuple[list[str]
             )
         rows.append(row)
         line_nos.append(line_no)
+    return rows, line_nos
+
+
+def parse_kitti_text(text: str, *, path: str, kind: FileKind) -> tuple[list[str], np.ndarray]:
+    """Parse the text of one KITTI file.
+
+    Returns the class names and an ``(N, C - 1)`` float64 array of the numeric columns
+    (C = 15 for labels, 16 for results). Blank lines are skipped. Raises
+    :class:`KittiFormatError` (naming ``path`` and the 1-based line number) for a wrong
+    column count, a non-numeric field, NaN or infinity, or a negative box size (the KITTI
+    "not given" size ``-1 -1 -1`` is accepted).
+    """
+    ncols = _NUM_COLUMNS[kind]
+    rows, line_nos = _split_rows(text, path=path, kind=kind)
     names = [row[0] for row in rows]
     if not rows:
         return names, np.zeros((0, ncols - 1))
@@ -198,6 +232,78 @@ def parse_kitti_text(text: str, *, path: str, kind: FileKind) -> tuple[list[str]
         raise _locate_bad_number(path, rows, line_nos) from None
     _validate_values(values, path=path, line_nos=line_nos)
     return names, values
+
+
+def parse_kitti_files(
+    items: Sequence[tuple[str, str]], *, kind: FileKind
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Parse many files at once: ``items`` are ``(path, text)``.
+
+    Returns ``names`` (N,) str, ``values`` (N, C - 1) float64 for all lines of all files in
+    order, and ``counts`` (F,) lines per file. Same checks and errors as
+    :func:`parse_kitti_text` (one numpy conversion for everything; on an error the
+    offending file is parsed alone to name the line).
+    """
+    ncols = _NUM_COLUMNS[kind]
+    numbers: list[str] = []
+    names: list[str] = []
+    counts = np.zeros(len(items), dtype=np.int64)
+    for k, (path, text) in enumerate(items):
+        fast = _fast_tokens(text, ncols)
+        if fast is None:  # irregular file: line by line (raises for a bad column count)
+            rows, _ = _split_rows(text, path=path, kind=kind)
+            fast = [row[0] for row in rows], [t for row in rows for t in row[1:]]
+        counts[k] = len(fast[0])
+        names += fast[0]
+        numbers += fast[1]
+
+    def reraise(bad_row: int | None) -> KittiFormatError:
+        if bad_row is None:  # find the file that does not parse
+            for path, text in items:
+                parse_kitti_text(text, path=path, kind=kind)
+        else:
+            path, text = items[int(np.searchsorted(np.cumsum(counts), bad_row, side="right"))]
+            parse_kitti_text(text, path=path, kind=kind)  # raises with the line number
+        return KittiFormatError("could not parse the KITTI files")  # pragma: no cover
+
+    if not names:
+        return np.zeros((0,), dtype=str), np.zeros((0, ncols - 1)), counts
+    try:
+        values = np.array(numbers, dtype=np.float64).reshape(len(names), ncols - 1)
+    except ValueError:
+        raise reraise(None) from None
+    finite = np.isfinite(values).all(axis=1)
+    dims = values[:, 7:10]
+    sizes_ok = ~(dims < 0).any(axis=1) | (dims == -1.0).all(axis=1)
+    good = finite & sizes_ok
+    if not good.all():
+        raise reraise(int(np.argmin(good)))
+    return np.array(names, dtype=str), values, counts
+
+
+def _fast_tokens(text: str, ncols: int) -> tuple[list[str], list[str]] | None:
+    """``(names, numeric tokens)`` of a regular file in one ``split``, else None.
+
+    Regular: the tokens are ``ncols`` times the non-blank lines and every ``ncols``-th
+    token (a class name) starts with a letter. A file with a line of the wrong length
+    cannot pass unnoticed: a shifted name lands in a numeric column and fails the float
+    conversion (or, for "nan"/"inf", the finiteness check), which re-parses the file
+    line by line to report it.
+    """
+    tokens = text.split()
+    if not tokens:
+        return [], []
+    n, rest = divmod(len(tokens), ncols)
+    if rest:
+        return None
+    lines = text.splitlines()
+    if len(lines) != n and sum(1 for line in lines if line and not line.isspace()) != n:
+        return None
+    names = tokens[::ncols]
+    if not all(name[0].isalpha() for name in names):
+        return None
+    del tokens[::ncols]
+    return names, tokens
 
 
 def _validate_values(values: np.ndarray, *, path: str, line_nos: Sequence[int]) -> None:
@@ -235,32 +341,15 @@ def read_text(path: Path) -> str:
         ) from None
 
 
-def objects_from_values(
-    frame_id: str, names: list[str], values: np.ndarray, *, kind: FileKind, source: str | None
-) -> KittiObjects:
-    """Build :class:`KittiObjects` from :func:`parse_kitti_text` output."""
-    return KittiObjects(
-        frame_id=frame_id,
-        names=np.array(names, dtype=str) if names else np.zeros((0,), dtype=str),
-        truncation=values[:, 0],
-        occlusion=values[:, 1].astype(np.int64),
-        alpha=values[:, 2],
-        bbox=values[:, 3:7],
-        dimensions=values[:, 7:10],
-        location=values[:, 10:13],
-        rotation_y=values[:, 13],
-        score=values[:, 14] if kind == "result" else None,
-        source=source,
-    )
-
-
 def read_kitti_file(
     path: str | Path, *, kind: FileKind, frame_id: str | None = None
 ) -> KittiObjects:
     """Read one KITTI label (``kind="label"``) or result (``kind="result"``) file."""
     path = Path(path)
     names, values = parse_kitti_text(read_text(path), path=str(path), kind=kind)
-    return objects_from_values(frame_id or path.stem, names, values, kind=kind, source=str(path))
+    return KittiObjects.from_columns(
+        frame_id or path.stem, np.array(names, dtype=str), values, kind=kind, source=str(path)
+    )
 
 
 def _fmt(value: float) -> str:
