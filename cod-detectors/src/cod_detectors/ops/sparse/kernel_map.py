@@ -125,11 +125,16 @@ def _per_offset(parts: list[torch.Tensor], combine) -> torch.Tensor:
 
 def _split_by_offset(
     mask: torch.Tensor,
-) -> tuple[torch.Tensor, torch.Tensor, list[int]]:
-    """``mask (K, N)`` bool → (offset ids, row ids, counts per offset), offset-major."""
-    nz = mask.nonzero()
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, list[int]]:
+    """``mask (K, N)`` bool → (flat positions, offset ids, row ids, counts per offset).
+
+    Offset-major, rows ascending within an offset; ``flat = offset * N + row``.
+    """
+    n = mask.shape[1]
+    flat = mask.reshape(-1).nonzero().squeeze(1)
     counts = mask.sum(dim=1).tolist()
-    return nz[:, 0], nz[:, 1], counts
+    k_ids = torch.div(flat, n, rounding_mode="floor") if n > 0 else flat
+    return flat, k_ids, flat - k_ids * n, counts
 
 
 def _row_strides(shape: Sequence[int]) -> list[int]:
@@ -211,10 +216,9 @@ def build_subm_map(
         valid = _per_offset(inside, torch.logical_and)[:centre]  # (c, N)
         pos, hit = _lookup_offsets(sorted_keys, shifts, ksize[-1], int(dilation[-1]), centre)
         found = valid & hit
-        k_ids, sorted_rows = _split_by_offset(found)[:2]
-        counts = found.sum(dim=1).tolist()
-        out_rows = order[sorted_rows]
-        in_rows = order[pos[k_ids, sorted_rows]]
+        flat, _, sorted_rows, counts = _split_by_offset(found)
+        out_rows = order.index_select(0, sorted_rows)
+        in_rows = order.index_select(0, pos.reshape(-1).index_select(0, flat))
         out_split = torch.split(out_rows, counts)
         in_split = torch.split(in_rows, counts)
         mirrored = []
@@ -269,12 +273,13 @@ def build_regular_map(
         parts.append(o * row)
         oks.append(ok)
     valid = _per_offset(oks, torch.logical_and)  # (K, N)
-    k_ids, in_rows, counts = _split_by_offset(valid)
-    offset_key = _per_offset(parts, torch.add)
+    flat, _, in_rows, counts = _split_by_offset(valid)
+    offset_key = _per_offset(parts, torch.add).reshape(-1)
     out_size = 1
     for size in out_shape:
         out_size *= size
-    out_keys = idx[in_rows, 0] * out_size + offset_key[k_ids, in_rows]
+    batch_key = idx[:, 0] * out_size
+    out_keys = offset_key.index_select(0, flat) + batch_key.index_select(0, in_rows)
     unique_keys, out_rows = torch.unique(out_keys, sorted=True, return_inverse=True)
     out_indices = delinearize(unique_keys, out_shape)
     in_split = torch.split(in_rows, counts)
