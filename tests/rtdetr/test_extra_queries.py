@@ -50,6 +50,27 @@ def test_separate_policy_leaves_topk_outputs_unchanged(model):
     assert not torch.allclose(plain.decoder.logits, joint.decoder.logits, atol=1e-4)
 
 
+def test_separate_policy_in_training_with_denoising():
+    torch.manual_seed(0)
+    net = build_rtdetr("tiny", num_classes=3, num_queries=30).train()
+    g = torch.Generator().manual_seed(5)
+    images = torch.rand(2, 3, H, W, generator=g)
+    targets = [
+        {"boxes": torch.tensor([[0.3, 0.4, 0.2, 0.2]]), "labels": torch.tensor([1])},
+        {
+            "boxes": torch.tensor([[0.6, 0.5, 0.2, 0.3], [0.2, 0.2, 0.1, 0.1]]),
+            "labels": torch.tensor([0, 2]),
+        },
+    ]
+    torch.manual_seed(1)  # same denoising noise in both runs
+    plain = net(images, targets)
+    torch.manual_seed(1)
+    with_extra = net(images, targets, extra=_extra(g))
+    assert plain.denoising is not None
+    assert torch.allclose(plain.decoder.boxes, with_extra.decoder.boxes, atol=1e-5)
+    assert torch.allclose(plain.denoising.logits, with_extra.denoising.logits, atol=1e-4)
+
+
 def test_outputs_follow_the_callers_order(model):
     g = torch.Generator().manual_seed(1)
     images = torch.rand(2, 3, H, W, generator=g)
@@ -125,6 +146,8 @@ def test_criterion_with_given_assignment_and_with_matching(model):
         ).abs().sum()
         hand += (boxes0[1, 1] - targets[1]["boxes"][0]).abs().sum()
         assert losses["loss_bbox_extra_0"].item() == pytest.approx(5.0 * hand.item() / 3, rel=1e-5)
+        with pytest.raises(ValueError, match="no extra queries"):
+            criterion(model(images, targets), targets, extra_indices=given)
         with pytest.raises(ValueError, match="assigned twice"):
             criterion(
                 out, targets, extra_indices=[(torch.tensor([0, 0]), torch.tensor([0, 1])), given[1]]

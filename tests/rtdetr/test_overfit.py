@@ -145,7 +145,6 @@ def _evaluate(model, post, images, targets) -> float:
 
 @pytest.mark.slow
 def test_tiny_overfits_eight_rendered_images():
-    torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
     torch.manual_seed(0)
     images, targets = render_scenes(seed=0)
     model = build_rtdetr("tiny", num_classes=1).train()

@@ -156,6 +156,8 @@ class RTDETRCriterion:
                 )
 
         extra = outputs.extra
+        if extra is None and extra_indices is not None:
+            raise ValueError("extra_indices given but the outputs carry no extra queries")
         if extra is not None and (extra_indices is not None or match_extra):
             if extra_indices is not None:
                 self._check_indices(extra_indices, targets, extra.logits.shape[2], extra.valid)
