@@ -11,6 +11,7 @@ from cod_detectors.ops.sparse.backend import (
     resolve_backend,
     set_backend,
     spconv_available,
+    spconv_has_cuda,
 )
 from cod_detectors.ops.sparse.functional import conv_features
 from cod_detectors.ops.sparse.kernel_map import (
@@ -55,6 +56,7 @@ __all__ = [
     "resolve_backend",
     "set_backend",
     "spconv_available",
+    "spconv_has_cuda",
     "weight_from_spconv",
     "weight_to_spconv",
 ]

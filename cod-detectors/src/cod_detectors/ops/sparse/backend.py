@@ -4,7 +4,8 @@
   full autograd).
 - ``"spconv"``: ``spconv.pytorch`` modules with the same arguments and weights (needs the
   ``cod-detectors[spconv]`` extra; spconv's CPU build runs forward only).
-- ``"auto"`` (default): spconv when it is importable and the features are on CUDA, else torch.
+- ``"auto"`` (default): spconv when it is importable, was built with CUDA, and the features are
+  on CUDA; torch otherwise (always on CPU: spconv's CPU build has no backward).
 
 Set globally with :func:`set_backend`, or per module with the ``backend=`` argument.
 """
@@ -57,11 +58,23 @@ def spconv_available() -> bool:
     return True
 
 
+@functools.cache
+def spconv_has_cuda() -> bool:
+    """Whether the installed spconv was built with CUDA (the PyPI ``spconv`` wheel is CPU-only)."""
+    if not spconv_available():
+        return False
+    try:
+        from spconv.cppconstants import CPU_ONLY_BUILD
+    except Exception:
+        return False
+    return not CPU_ONLY_BUILD
+
+
 def resolve_backend(name: str | None, features: torch.Tensor) -> str:
     """The backend that runs now: ``"torch"`` or ``"spconv"``."""
     chosen = check_backend(name) if name is not None else get_backend()
     if chosen == "auto":
-        return "spconv" if features.is_cuda and spconv_available() else "torch"
+        return "spconv" if features.is_cuda and spconv_has_cuda() else "torch"
     if chosen == "spconv" and not spconv_available():
         raise SparseBackendError(
             "sparse backend 'spconv' requested but spconv.pytorch is not importable"
