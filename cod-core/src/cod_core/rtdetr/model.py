@@ -59,6 +59,8 @@ class RTDETR(nn.Module):
         self.num_classes = num_classes
         self.hidden_dim = hidden_dim
         self.input_size = (int(input_size[0]), int(input_size[1]))
+        self.variant = "custom"  # set by build_rtdetr
+        self.config: dict[str, Any] = {}  # the resolved preset, set by build_rtdetr
         self.backbone = PResNet(**backbone)
         self.encoder = HybridEncoder(
             in_channels=self.backbone.out_channels,

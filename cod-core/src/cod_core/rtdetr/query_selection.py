@@ -87,7 +87,7 @@ class QuerySelection(nn.Module):
         self.enc_bbox_head = MLP(
             input_dim=hidden_dim, hidden_dim=hidden_dim, output_dim=4, num_layers=3
         )
-        self._anchor_cache: dict[tuple, tuple[Tensor, Tensor]] = {}
+        self._anchor_cache: dict[tuple, tuple[Tensor, Tensor, int]] = {}
         self.reset_parameters()
 
     @torch.no_grad()
@@ -102,13 +102,14 @@ class QuerySelection(nn.Module):
     ) -> tuple[Tensor, Tensor]:
         key = (tuple(spatial_shapes), str(memory.device), memory.dtype)
         if key not in self._anchor_cache:
-            self._anchor_cache[key] = generate_anchors(
+            logits, valid = generate_anchors(
                 spatial_shapes,
                 grid_size=self.grid_size,
                 eps=self.eps,
                 device=memory.device,
                 dtype=memory.dtype,
             )
+            self._anchor_cache[key] = (logits, valid, int(valid.sum()))
         return self._anchor_cache[key]
 
     def forward(self, memory: Tensor, spatial_shapes: list[tuple[int, int]]) -> SelectedQueries:
@@ -118,7 +119,12 @@ class QuerySelection(nn.Module):
                 f"num_queries={self.num_queries} exceeds the {s} cells of the feature maps "
                 f"{spatial_shapes}; use a larger input or fewer queries"
             )
-        anchor_logits, valid = self.anchors(spatial_shapes, memory)
+        anchor_logits, valid, num_valid = self.anchors(spatial_shapes, memory)
+        if num_valid < self.num_queries:
+            raise ValueError(
+                f"only {num_valid} anchors of {spatial_shapes} lie inside ({self.eps}, "
+                f"{1 - self.eps}); need num_queries={self.num_queries}"
+            )
         features = self.enc_output(memory * valid.to(memory.dtype))
         class_logits = self.enc_score_head(features)
         box_logits = self.enc_bbox_head(features) + anchor_logits
