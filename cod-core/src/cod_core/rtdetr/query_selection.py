@@ -99,7 +99,8 @@ class QuerySelection(nn.Module):
 
     def anchors(
         self, spatial_shapes: list[tuple[int, int]], memory: Tensor
-    ) -> tuple[Tensor, Tensor]:
+    ) -> tuple[Tensor, Tensor, int]:
+        """Cached ``(anchor_logits (1, S, 4), valid (1, S, 1), number of valid anchors)``."""
         key = (tuple(spatial_shapes), str(memory.device), memory.dtype)
         if key not in self._anchor_cache:
             logits, valid = generate_anchors(
