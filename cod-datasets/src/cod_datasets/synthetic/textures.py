@@ -1,0 +1,181 @@
+"""Procedural albedo of every surface the camera sees (RGB in [0, 1], before lighting).
+
+Textures are functions of the hit point, the primitive-local point and the face, with value noise
+from a per-frame seed: asphalt grain and patches, lane paint, paving tiles, grass, facades with
+windows, glass with pillars, head- and tail-lights, number plates, hair. The ground is textured on
+its own pixels; every primitive on the pixels it won (no gathers over the whole image).
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import cv2
+import numpy as np
+
+from cod_datasets.synthetic.primitives import Material
+from cod_datasets.synthetic.raycast import GROUND, PrimitiveHits, SurfaceGrid
+from cod_datasets.synthetic.scene import Scene
+
+_NOISE_SIZE = 256
+
+
+class NoiseBank:
+    """Tileable value noise (256×256, mean 0, std ≈ 1) at a few frequencies, from one seed."""
+
+    def __init__(self, seed: int) -> None:
+        rng = np.random.default_rng(seed)
+        self.fine = self._make(rng, 128)
+        self.medium = self._make(rng, 32)
+        self.coarse = self._make(rng, 8)
+
+    @staticmethod
+    def _make(rng: np.random.Generator, cells: int) -> np.ndarray:
+        grid = rng.standard_normal((cells, cells)).astype(np.float32)
+        tiled = np.tile(grid, (3, 3))
+        big = cv2.resize(tiled, (3 * _NOISE_SIZE, 3 * _NOISE_SIZE), interpolation=cv2.INTER_CUBIC)
+        out = big[_NOISE_SIZE : 2 * _NOISE_SIZE, _NOISE_SIZE : 2 * _NOISE_SIZE]
+        return ((out - out.mean()) / (out.std() + 1e-6)).astype(np.float32)
+
+    @staticmethod
+    def sample(table: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        iu = u.astype(np.int32) & (_NOISE_SIZE - 1)
+        iv = v.astype(np.int32) & (_NOISE_SIZE - 1)
+        return table[iv, iu]
+
+
+def _frac(x: np.ndarray) -> np.ndarray:
+    return x - np.floor(x)
+
+
+def ground_albedo(grid: SurfaceGrid, scene: Scene, noise: NoiseBank, out: np.ndarray) -> None:
+    """Write the albedo of the ground pixels (road, lines, verges) into ``out (R*C, 3)``."""
+    rows = np.flatnonzero(grid.prim == GROUND)
+    if rows.size == 0:
+        return
+    s, d = scene.frame.to_road(grid.point[rows, 0], grid.point[rows, 1])
+    material = scene.layout.ground_material(s, d)
+    near = np.clip(1.0 - grid.t[rows] / 30.0, 0.0, 1.0)
+    fine = noise.sample(noise.fine, s * 30.0, d * 30.0) * near
+    medium = noise.sample(noise.medium, s * 5.0, d * 5.0)
+    coarse = noise.sample(noise.coarse, s * 0.8, d * 0.8)
+    grey = 0.3 + 0.03 * fine + 0.02 * medium - 0.045 * (coarse > 1.0)
+    colour = grey[:, None] * np.array([1.0, 1.0, 1.03], np.float32)
+    line = material == Material.MARKING
+    colour[line] = (0.8 + 0.04 * fine[line] - 0.1 * (medium[line] > 1.2))[:, None]
+    grass = material == Material.GRASS
+    colour[grass] = (1.0 + 0.2 * fine[grass] + 0.18 * medium[grass])[:, None] * np.array(
+        [0.27, 0.35, 0.14], np.float32
+    )
+    paved = material == Material.PAVEMENT
+    tile = (np.minimum(_frac(s[paved] / 0.4), _frac(d[paved] / 0.4)) < 0.06) & (
+        grid.t[rows][paved] < 35
+    )
+    colour[paved] = (0.58 * (1.0 + 0.05 * fine[paved]) - 0.1 * tile)[:, None] * np.array(
+        [1.0, 0.98, 0.95], np.float32
+    )
+    out[rows] = colour
+
+
+class PrimitiveShader:
+    """Albedo and specular weight of the pixels each primitive won."""
+
+    _NOISY: ClassVar[dict[int, tuple[float, float]]] = {
+        int(Material.FOLIAGE): (0.4, 14.0),
+        int(Material.TRUNK): (0.15, 20.0),
+        int(Material.WALL): (0.12, 8.0),
+        int(Material.POLE): (0.04, 4.0),
+        int(Material.CLOTH): (0.06, 20.0),
+        int(Material.METAL): (0.05, 10.0),
+        int(Material.SIGN): (0.02, 4.0),
+        int(Material.KERB): (0.05, 8.0),
+    }
+
+    def __init__(self, scene: Scene, noise: NoiseBank) -> None:
+        self.scene, self.noise = scene, noise
+        rng = np.random.default_rng([scene.texture_seed, 7])
+        self.params = rng.random((len(scene.prims), 4)).astype(np.float32)
+
+    def __call__(self, hits: PrimitiveHits) -> tuple[np.ndarray, float | np.ndarray]:
+        prims = self.scene.prims
+        k = hits.index
+        material = int(prims.material[k])
+        base = prims.color[k]
+        size = prims.size[k].astype(np.float32)
+        loc, face = hits.local, hits.face
+        if material in self._NOISY:
+            amp, scale = self._NOISY[material]
+            n = self.noise.sample(
+                self.noise.fine, (loc[:, 0] + loc[:, 1]) * scale + 64, loc[:, 2] * scale + 64
+            )
+            return base[None, :] * (1.0 + amp * n)[:, None], 0.0
+        if material == Material.PAVEMENT:
+            s, d = self.scene.frame.to_road(hits.point[:, 0], hits.point[:, 1])
+            tile = (np.minimum(_frac(s / 0.4), _frac(d / 0.4)) < 0.06) & (face == 2)
+            grey = (
+                base[0] * (1.0 + 0.04 * self.noise.sample(self.noise.fine, s * 30.0, d * 30.0))
+                - 0.1 * tile
+            )
+            return grey[:, None] * np.array([1.0, 0.98, 0.95], np.float32), 0.0
+        if material == Material.FACADE:
+            return self._facade(k, loc, face, size, base), 0.0
+        if material == Material.CAR_BODY:
+            return self._body(loc, face, size, base), 0.35
+        if material == Material.CAR_GLASS:
+            return self._cabin(loc, face, size, base)
+        if material == Material.TYRE:
+            radial = np.hypot(loc[:, 0], loc[:, 1]) / max(size[0], 1e-6)
+            rim = (face == 1) & (radial < 0.6) & (size[1] == 0)
+            return np.where(rim[:, None], np.array([0.45, 0.45, 0.47], np.float32), base[None]), 0.0
+        if material == Material.SKIN:
+            hair = (loc[:, 2] > 0.15 * size[2]) | (loc[:, 0] < -0.35 * size[0])
+            return np.where(
+                hair[:, None], np.array([0.12, 0.08, 0.05], np.float32), base[None]
+            ), 0.0
+        return np.broadcast_to(base[None], loc.shape), 0.0
+
+    def _facade(self, k: int, loc, face, size, base) -> np.ndarray:
+        """A grid of windows (spacing, storey height and tint per building), plinth and roof."""
+        p = self.params[k]
+        height = loc[:, 2] + size[2]
+        along = np.where(face == 0, loc[:, 1] + size[1], loc[:, 0] + size[0])
+        spacing, storey, half_w = 2.2 + 1.2 * p[0], 2.8 + 0.5 * p[1], 0.18 + 0.1 * p[2]
+        a, b = _frac(along / spacing), _frac(height / storey)
+        wall = face != 2
+        inside = (height > 1.0) & (height < 2 * size[2] - 0.6) & wall
+        window = (np.abs(a - 0.5) < half_w) & (b > 0.3) & (b < 0.78) & inside
+        frame = (np.abs(a - 0.5) < half_w + 0.03) & (b > 0.27) & (b < 0.81) & inside & ~window
+        colour = np.repeat(base[None], len(loc), axis=0)
+        colour[(height < 0.5) & wall] *= 0.7
+        colour[frame] = 0.85
+        glass = np.array([0.14 + 0.08 * p[3], 0.17 + 0.06 * p[3], 0.22 + 0.05 * p[3]], np.float32)
+        colour[window] = glass[None] + (0.08 + 0.18 * b[window])[:, None]
+        colour[~wall] = np.array([0.34, 0.2, 0.16], np.float32)
+        return colour
+
+    @staticmethod
+    def _body(loc, face, size, base) -> np.ndarray:
+        """Paint with head- and tail-lights, grille, number plates and darker sills."""
+        y, z = loc[:, 1] / size[1], loc[:, 2] / size[2]
+        colour = np.repeat(base[None], len(loc), axis=0)
+        end = face == 0
+        front, back = end & (loc[:, 0] > 0), end & (loc[:, 0] < 0)
+        lamp = (np.abs(y) > 0.55) & (np.abs(y) < 0.92) & (z > 0.2) & (z < 0.75)
+        colour[front & lamp] = (0.92, 0.92, 0.88)
+        colour[back & lamp] = (0.7, 0.05, 0.04)
+        grille = front & (np.abs(y) < 0.45) & (z > -0.2) & (z < 0.45)
+        colour[grille] *= 0.35
+        colour[end & (np.abs(y) < 0.22) & (z > -0.55) & (z < -0.1)] = (0.9, 0.9, 0.86)
+        colour[(face != 2) & (z < -0.7)] *= 0.55
+        return colour
+
+    @staticmethod
+    def _cabin(loc, face, size, base) -> tuple[np.ndarray, np.ndarray]:
+        """Glass with pillars between the windows and a painted roof."""
+        x, y, z = loc[:, 0] / size[0], loc[:, 1] / size[1], loc[:, 2] / size[2]
+        colour = np.repeat(base[None], len(loc), axis=0)
+        side_glass = (face == 1) & (z < 0.8) & (np.abs(x) < 0.9) & (np.abs(x) > 0.05)
+        end_glass = (face == 0) & (z < 0.8) & (z > -0.85) & (np.abs(y) < 0.88)
+        glass = side_glass | end_glass
+        colour[glass] = np.array([0.08, 0.1, 0.13], np.float32) + (0.06 * (z[glass] + 1))[:, None]
+        return colour, np.where(glass, 0.6, 0.35).astype(np.float32)
