@@ -228,3 +228,36 @@ def test_folder_loader_skips_blank_lines(tmp_path: Path) -> None:
     )
     loaded = load_kitti_dirs(gt, out)
     assert len(loaded.gt[0]) == 1 and len(loaded.dt[0]) == 2
+
+
+def _objects(**overrides):
+    fields = dict(
+        frame_id="f",
+        names=["Car"],
+        truncation=[0.0],
+        occlusion=[0],
+        alpha=[0.0],
+        bbox=[[0, 0, 10, 50]],
+        dimensions=[[1.5, 1.6, 3.9]],
+        location=[[0, 1.7, 20]],
+        rotation_y=[0.0],
+    )
+    fields.update(overrides)
+    return KittiObjects(**fields)
+
+
+def test_in_memory_objects_reject_bad_values() -> None:
+    with pytest.raises(ValueError, match="bbox contains NaN"):
+        _objects(bbox=[[0, float("nan"), 10, 50]])
+    with pytest.raises(ValueError, match="negative box size"):
+        _objects(dimensions=[[1.5, -1.6, 3.9]])
+    with pytest.raises(ValueError, match="score contains NaN"):
+        _objects(score=[float("nan")])
+    with pytest.raises(ValueError, match=r"ground truth .* needs truncation"):
+        _objects(truncation=None)
+
+
+def test_result_objects_may_leave_out_truncation_and_occlusion() -> None:
+    objs = _objects(truncation=None, occlusion=None, score=[0.5])
+    assert objs.truncation.tolist() == [-1.0] and objs.occlusion.tolist() == [-1]
+    assert objs.occlusion.dtype == np.int64

@@ -249,3 +249,32 @@ def test_no_torch_and_no_pluggy_in_a_fresh_interpreter(kitti_fixture: Path) -> N
     )
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
     assert "FORBIDDEN []" in out.stdout, out.stdout + out.stderr
+
+
+def test_progress_bar_only_for_large_inputs_on_a_terminal() -> None:
+    import io
+
+    from cod_eval.cli import PROGRESS_MIN_FRAMES, _progress
+
+    terminal = Console(file=io.StringIO(), force_terminal=True)
+    with _progress(terminal, PROGRESS_MIN_FRAMES - 1) as update:
+        assert update is None
+    with _progress(Console(file=io.StringIO()), PROGRESS_MIN_FRAMES) as update:
+        assert update is None  # not a terminal (a pipe, a log file)
+    with _progress(terminal, PROGRESS_MIN_FRAMES) as update:
+        assert callable(update)
+        for i in range(1, PROGRESS_MIN_FRAMES + 1):
+            update(i, PROGRESS_MIN_FRAMES)
+
+
+def test_benchmark_smoke(kitti_fixture: Path) -> None:
+    from cod_eval.benchmark import run_benchmark, tile_frames
+    from cod_eval.kitti_dirs import load_kitti_dirs
+
+    loaded = load_kitti_dirs(kitti_fixture / "label_2", kitti_fixture / "results")
+    gt, dt = tile_frames(loaded.gt, loaded.dt, 450)
+    assert [g.frame_id for g in gt[298:302]] == ["000298", "000299", "000300", "000301"]
+    assert len(gt[300]) == len(loaded.gt[0]) and len(dt[449]) == len(loaded.dt[149])
+    report = run_benchmark(kitti_fixture, n_frames=40, repeats=1)
+    assert report["frames"] == 40 and report["from_files_s"]["median"] > 0
+    assert report["peak_traced_mib"] > 0 and report["cpu_count"] >= 1

@@ -72,7 +72,8 @@ class KittiObjects:
     Arrays (N = number of objects, all float64 unless said otherwise):
 
     - ``names`` (N,) str: class names as written in the file.
-    - ``truncation`` (N,), ``occlusion`` (N,) int64: as in the label (results: -1).
+    - ``truncation`` (N,), ``occlusion`` (N,) int64: as in the label. Result frames may
+      leave them out (None): they become -1 as in KITTI result files.
     - ``alpha`` (N,): observation angle, radians.
     - ``bbox`` (N, 4): ``x1, y1, x2, y2`` in original-image pixels.
     - ``dimensions`` (N, 3): ``h, w, l`` in metres.
@@ -83,8 +84,8 @@ class KittiObjects:
 
     frame_id: str
     names: np.ndarray
-    truncation: np.ndarray
-    occlusion: np.ndarray
+    truncation: np.ndarray | None = None
+    occlusion: np.ndarray | None = None
     alpha: np.ndarray
     bbox: np.ndarray
     dimensions: np.ndarray
@@ -96,6 +97,13 @@ class KittiObjects:
     def __post_init__(self) -> None:
         self.names = np.asarray(self.names, dtype=str).reshape(-1)
         n = self.names.shape[0]
+        for name in ("truncation", "occlusion"):
+            if getattr(self, name) is None:
+                if self.score is None:
+                    raise ValueError(
+                        f"frame {self.frame_id!r}: ground truth (no score) needs {name}"
+                    )
+                setattr(self, name, np.full(n, -1))
         shapes = {
             "truncation": (n,),
             "occlusion": (n,),
@@ -114,13 +122,22 @@ class KittiObjects:
                 raise ValueError(
                     f"frame {self.frame_id!r}: {name} has shape {value.shape}, expected {shape}"
                 )
+            if dtype is np.float64 and not np.isfinite(value).all():
+                raise ValueError(f"frame {self.frame_id!r}: {name} contains NaN or infinity")
             setattr(self, name, value)
+        dims = self.dimensions
+        if ((dims < 0).any(axis=1) & ~(dims == -1.0).all(axis=1)).any():
+            raise ValueError(
+                f"frame {self.frame_id!r}: negative box size (sizes must be >= 0, or -1 -1 -1)"
+            )
         if self.score is not None:
             score = np.asarray(self.score, dtype=np.float64).reshape(-1)
             if score.shape != (n,):
                 raise ValueError(
                     f"frame {self.frame_id!r}: score has shape {score.shape}, expected ({n},)"
                 )
+            if not np.isfinite(score).all():
+                raise ValueError(f"frame {self.frame_id!r}: score contains NaN or infinity")
             self.score = score
 
     def __len__(self) -> int:

@@ -51,7 +51,9 @@ def write_pr_curves(result: KittiResult, out_dir: str | Path) -> list[Path]:
                 continue
             fig, ax = plt.subplots(figsize=(4.5, 3.15), dpi=100)
             for name, curve in zip(DIFFICULTIES, ap.curves):
-                ax.plot(steps, curve.precision, label=f"{name.capitalize()} ({curve.ap_r40:.1f})")
+                ax.plot(
+                    steps, curve.precision, label=f"{name.capitalize()} (AP R40 {curve.ap_r40:.1f})"
+                )
             ax.set_xlim(0, 1)
             ax.set_ylim(0, 1.01)
             ax.set_xlabel("Recall")
