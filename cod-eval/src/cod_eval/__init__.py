@@ -21,7 +21,8 @@ and from parsed frames in memory (two equally long lists, same ``frame_id`` orde
 Data: :class:`KittiObjects` (one frame: names, truncation, occlusion, alpha, bbox (N, 4),
 dimensions (N, 3) h/w/l, location (N, 3) camera bottom centre, rotation_y, score or None),
 :func:`read_kitti_file`, :func:`format_kitti_lines`, :func:`write_kitti_file`,
-:class:`KittiFormatError` (a ValueError naming file and line).
+:class:`KittiFormatError` (a ValueError naming file and line), :class:`NoResultsWarning`
+(an empty result folder), :func:`load_kitti_dirs` (both folders into frame lists).
 
 IoU: :func:`iou_2d` ((N, 4) × (M, 4)), :func:`iou_bev` and :func:`iou_3d` ((N, 7) × (M, 7)
 camera boxes ``x, y, z, h, w, l, ry``), and the row-wise ``*_paired`` variants.
@@ -50,7 +51,7 @@ from cod_eval.iou import (
     iou_bev_paired,
 )
 from cod_eval.kitti_classes import DEFAULT_CLASSES, METRICS, SUPPORTED_CLASSES
-from cod_eval.kitti_dirs import load_kitti_dirs, read_split
+from cod_eval.kitti_dirs import NoResultsWarning, load_kitti_dirs, read_split
 from cod_eval.kitti_format import (
     KittiFormatError,
     KittiObjects,
@@ -79,6 +80,7 @@ __all__ = [
     "KittiObjects",
     "KittiResult",
     "MetricAP",
+    "NoResultsWarning",
     "PRCurve",
     "__version__",
     "cp_tables",
