@@ -406,3 +406,15 @@ def test_fully_active_grid_equals_dense_conv_and_its_gradients(cls, kwargs, dens
     want = torch.autograd.grad(expected, (features, conv.weight, conv.bias), grad)
     for g, w in zip(got, want):
         torch.testing.assert_close(g, w)
+
+
+def test_sites_outside_the_grid_are_a_clear_error() -> None:
+    indices = torch.tensor([[0, 1, 1, 4]], dtype=torch.int32)
+    x = cs.SparseConvTensor(torch.zeros(1, 2), indices, [4, 4, 4], 1)
+    with pytest.raises(cs.SparseTensorError, match="outside the grid"):
+        cs.SubMConv3d(2, 2, 3)(x)
+    with pytest.raises(cs.SparseTensorError, match="outside the grid"):
+        cs.SparseConv3d(2, 2, 3)(x.replace_feature(torch.zeros(1, 2)))
+    negative = cs.SparseConvTensor(torch.zeros(1, 2), -indices, [4, 4, 4], 1)
+    with pytest.raises(cs.SparseTensorError, match="outside the grid"):
+        cs.SparseConv3d(2, 2, 3)(negative)

@@ -105,6 +105,21 @@ def delinearize(keys: torch.Tensor, shape: Sequence[int]) -> torch.Tensor:
     return torch.stack(cols[::-1], dim=1).to(torch.int32)
 
 
+def check_indices(indices: torch.Tensor, shape: Sequence[int]) -> None:
+    """Clear error when a site lies outside ``[0, shape)`` or has a negative batch index."""
+    if indices.shape[0] == 0:
+        return
+    low = indices.amin(dim=0)
+    high = indices.amax(dim=0)
+    bound = torch.tensor([2**31 - 1, *shape], device=indices.device)
+    bad = bool(((low < 0) | (high.long() >= bound)).any())
+    if bad:
+        raise SparseTensorError(
+            f"SparseConvTensor: indices span {low.tolist()}..{high.tolist()}, outside the grid"
+            f" {list(shape)} (columns [batch, *coords])"
+        )
+
+
 def _sorted_keys(indices: torch.Tensor, shape: Sequence[int]) -> tuple[torch.Tensor, torch.Tensor]:
     idx = indices.long()
     keys = linearize(idx[:, 0], idx[:, 1:], shape)
@@ -196,6 +211,7 @@ def build_subm_map(
     if any(k % 2 == 0 for k in ksize):
         raise SparseTensorError(f"submanifold conv needs odd kernel sizes, got {list(ksize)}")
     shape = [int(s) for s in spatial_shape]
+    check_indices(indices, shape)
     device = indices.device
     volume = 1
     for k in ksize:
@@ -257,6 +273,7 @@ def build_regular_map(
     ``o * s = i + p - k * d`` is solved per axis (``(K_d, N)``), then combined over axes.
     """
     shape = [int(s) for s in spatial_shape]
+    check_indices(indices, shape)
     out_shape = conv_output_shape(shape, ksize, stride, padding, dilation)
     device = indices.device
     idx = indices.long()
