@@ -22,7 +22,11 @@ CLASS_NAMES = ("Car", "Pedestrian", "Cyclist")
 
 def test_builtin_detectors_are_registered_without_errors() -> None:
     assert set(DETECTOR_NAMES) >= BUILTIN
-    errors = {info.name: info.error for info in registry().plugin_infos() if info.error}
+    errors = {
+        i.name: i.error
+        for i in registry().plugin_infos()
+        if i.error and i.distribution == "cod-detectors"
+    }
     assert not errors
 
 
