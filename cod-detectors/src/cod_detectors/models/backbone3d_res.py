@@ -176,6 +176,11 @@ class VoxelResBackBone8x(nn.Module):
             nn.ReLU(),
         )
         self.out_channels = int(out_channels)
+        if min(self.output_spatial_shape()) < 1:
+            raise ValueError(
+                f"VoxelResBackBone8x: grid {[gx, gy, gz]} is too small for 8x down-sampling (the"
+                f" output would be {self.output_spatial_shape()}); use more z layers (KITTI: 40)"
+            )
 
     def output_spatial_shape(self) -> list[int]:
         """``[D, H, W]`` of the output grid (spconv's output-size rule per stage)."""
