@@ -69,15 +69,18 @@ def backbone(lib: ModuleType, in_channels: int = 4) -> nn.Module:
     )
 
 
-def _times_ms(fn, repeats: int) -> tuple[float, float]:
-    """(median, minimum) wall time in ms; the minimum is the least disturbed by other load."""
-    fn()  # warm-up
-    times = []
+def _interleaved_ms(fns: list, repeats: int) -> list[tuple[float, float]]:
+    """(median, minimum) wall time in ms of each function, timed in alternation so that
+    load from other processes hits all of them alike; the minimum is the least disturbed."""
+    for fn in fns:
+        fn()  # warm-up
+    times: list[list[float]] = [[] for _ in fns]
     for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - start) * 1e3)
-    return statistics.median(times), min(times)
+        for fn, out in zip(fns, times):
+            start = time.perf_counter()
+            fn()
+            out.append((time.perf_counter() - start) * 1e3)
+    return [(statistics.median(t), min(t)) for t in times]
 
 
 def _canonical(indices: torch.Tensor, features: torch.Tensor):
@@ -130,8 +133,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
         same_sites = io.shape == it.shape and bool(torch.equal(io, it))
         max_diff = (fo - ft).abs().max().item() if same_sites else float("nan")
         torch.set_num_threads(args.threads)
-        t_ours, min_ours = _times_ms(run_ours, args.repeats)
-        t_theirs, min_theirs = _times_ms(run_theirs, args.repeats)
+        (t_ours, min_ours), (t_theirs, min_theirs) = _interleaved_ms(
+            [run_ours, run_theirs], args.repeats
+        )
     rows = [
         {
             "input": source,
