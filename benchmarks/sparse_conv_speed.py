@@ -136,6 +136,14 @@ def main(argv: list[str] | None = None) -> list[dict]:
         (t_ours, min_ours), (t_theirs, min_theirs) = _interleaved_ms(
             [run_ours, run_theirs], args.repeats
         )
+
+    def train_step_ours():
+        ours.zero_grad(set_to_none=True)
+        run_ours().features.sum().backward()
+
+    ours.train()  # spconv's CPU build has no backward: torch backend only
+    ((t_train, min_train),) = _interleaved_ms([train_step_ours], max(2, args.repeats // 2))
+    ours.eval()
     rows = [
         {
             "input": source,
@@ -148,6 +156,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
             "spconv_min_ms": min_theirs,
             "ratio": t_ours / t_theirs,
             "ratio_min": min_ours / min_theirs,
+            "torch_train_step_ms": t_train,
             "same_sites": same_sites,
             "max_abs_diff": max_diff,
         }
@@ -158,6 +167,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
     print(f"{'torch':<10}{t_ours:>12.1f}{min_ours:>10.1f}")
     print(f"{'spconv':<10}{t_theirs:>12.1f}{min_theirs:>10.1f}")
     print(f"ratio torch/spconv: median {t_ours / t_theirs:.2f}, min {min_ours / min_theirs:.2f}")
+    print(
+        f"torch backend forward + backward (train mode): median {t_train:.1f}, min {min_train:.1f}"
+    )
     print(f"output sites identical: {same_sites}, max |diff| = {max_diff:.2e}")
     return rows
 
