@@ -2,34 +2,32 @@
 
 Greedy NMS: boxes are visited by decreasing score (ties keep input order); a box is kept
 unless a kept box overlaps it with rotated BEV IoU strictly greater than ``iou_threshold``.
-Only pairs whose circumscribed circles meet are compared (see :mod:`.iou3d`), so the cost
-follows the number of overlapping pairs rather than ``K²``.
+The loop runs once per kept box and compares it with the boxes still in play, computing the
+exact IoU only for those whose circumscribed circle meets its own, so the cost is about
+``kept × K`` cheap tests plus the overlapping pairs.
 """
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 
-from cod_detectors.ops.iou3d import BoxShapeError, _candidate_pairs, boxes_bev_intersection_paired
+from cod_detectors.ops.iou3d import BoxShapeError, boxes_bev_intersection_paired
 
 __all__ = ["multiclass_nms", "rotated_nms"]
 
 
-def _suppression_pairs(boxes: torch.Tensor, iou_threshold: float) -> tuple[np.ndarray, np.ndarray]:
-    """Pairs (i, j), i < j, of rows of ``boxes`` whose BEV IoU exceeds the threshold."""
-    b64 = boxes[:, :7].detach().to(torch.float64)
-    ii, jj = _candidate_pairs(b64, b64)
-    upper = ii < jj
-    ii, jj = ii[upper], jj[upper]
-    if ii.numel() == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    inter = boxes_bev_intersection_paired(b64[ii], b64[jj])
-    area = (b64[:, 3] * b64[:, 4]).abs()
-    union = area[ii] + area[jj] - inter
-    iou = torch.where(union > 0, inter / union.clamp(min=1e-300), torch.zeros_like(inter))
-    hit = iou > iou_threshold
-    return ii[hit].cpu().numpy(), jj[hit].cpu().numpy()
+def _iou_one_to_many(box: torch.Tensor, others: torch.Tensor) -> torch.Tensor:
+    """BEV IoU (float64) of one box (7,) with boxes (R, 7); only circle-overlapping pairs computed."""
+    out = others.new_zeros(others.shape[0])
+    reach = 0.5 * (torch.hypot(box[3], box[4]) + torch.hypot(others[:, 3], others[:, 4]))
+    near = torch.hypot(others[:, 0] - box[0], others[:, 1] - box[1]) <= reach * (1 + 1e-9)
+    idx = near.nonzero().squeeze(1)
+    if idx.numel():
+        cand = others[idx]
+        inter = boxes_bev_intersection_paired(box.expand(idx.numel(), 7), cand)
+        union = (box[3] * box[4]).abs() + (cand[:, 3] * cand[:, 4]).abs() - inter
+        out[idx] = torch.where(union > 0, inter / union.clamp(min=1e-300), torch.zeros_like(inter))
+    return out
 
 
 def rotated_nms(
@@ -65,23 +63,22 @@ def rotated_nms(
     order = torch.sort(scores.detach(), descending=True, stable=True).indices
     if pre_max_size is not None:
         order = order[: int(pre_max_size)]
-    ii, jj = _suppression_pairs(boxes[order], float(iou_threshold))
-    k = int(order.numel())
-    suppressed = np.zeros(k, dtype=bool)
-    if ii.size:
-        by_first = np.argsort(ii, kind="stable")
-        ii, jj = ii[by_first], jj[by_first]
-        starts = np.searchsorted(ii, np.arange(k), side="left")
-        ends = np.searchsorted(ii, np.arange(k), side="right")
-        has = ends > starts
-        for i in range(k):
-            if suppressed[i] or not has[i]:
-                continue
-            suppressed[jj[starts[i] : ends[i]]] = True
-    keep_sorted = np.flatnonzero(~suppressed)
-    if post_max_size is not None:
-        keep_sorted = keep_sorted[: int(post_max_size)]
-    return order[torch.from_numpy(keep_sorted).to(device)]
+    # Greedy: take the best remaining box, drop the remaining ones it overlaps, repeat. The
+    # loop runs once per kept box; each pass compares one box with the remaining ones.
+    sorted_boxes = boxes[order][:, :7].detach().to(torch.float64)
+    remaining = torch.arange(order.numel(), device=device)
+    limit = order.numel() if post_max_size is None else int(post_max_size)
+    kept: list[int] = []
+    while remaining.numel() and len(kept) < limit:
+        current = int(remaining[0])
+        kept.append(current)
+        rest = remaining[1:]
+        if rest.numel() == 0:
+            break
+        iou = _iou_one_to_many(sorted_boxes[current], sorted_boxes[rest])
+        remaining = rest[iou <= float(iou_threshold)]
+    keep_sorted = torch.tensor(kept, dtype=torch.long, device=device)
+    return order[keep_sorted]
 
 
 def multiclass_nms(

@@ -1,0 +1,178 @@
+"""A short training check for any Detector3D: train on a few frames, then KITTI 3D AP on them.
+
+Used by the overfit tests and handy when writing a new detector plugin:
+
+    model = get_detector("pointpillars").create("tiny", class_names=("Car",))
+    history = train_steps(model, frames, steps=300)
+    ap = kitti_ap(model, frames)          # Car, 3D, moderate, R40, IoU 0.5 (percent)
+
+Boxes go to KITTI camera labels through each frame's own calibration
+(:func:`cod_core.geometry.lidar_to_camera_boxes`); detections get the 2D box of their projected
+corners, so that the KITTI difficulty filters (box height) apply to them as to the labels.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+from cod_core.geometry import boxes3d_to_boxes2d, lidar_to_camera_boxes, observation_angle
+from cod_core.structures import Detections3D, Frame, collate
+from cod_eval.evaluate import KittiEvaluator
+from cod_eval.kitti_format import KittiObjects
+
+__all__ = [
+    "detections_to_kitti",
+    "frame_to_kitti",
+    "kitti_ap",
+    "predict_frames",
+    "recalibrate_batchnorm",
+    "train_steps",
+]
+
+
+def frame_to_kitti(frame: Frame) -> KittiObjects:
+    """The frame's annotations as KITTI label objects (camera frame, its own calibration)."""
+    ann = frame.annotations.to_numpy()
+    boxes = np.asarray(ann.boxes3d, dtype=np.float64).reshape(-1, 7)
+    location, dims, ry = lidar_to_camera_boxes(boxes, frame.calib)
+    return KittiObjects(
+        frame_id=frame.frame_id,
+        names=np.array(ann.names, dtype=str) if len(ann.names) else np.zeros((0,), dtype=str),
+        truncation=np.asarray(ann.truncation, dtype=np.float64),
+        occlusion=np.asarray(ann.occlusion, dtype=np.int64),
+        alpha=np.asarray(ann.alpha, dtype=np.float64),
+        bbox=np.asarray(ann.boxes2d, dtype=np.float64).reshape(-1, 4),
+        dimensions=dims,
+        location=location,
+        rotation_y=ry,
+    )
+
+
+def detections_to_kitti(
+    detections: Detections3D, frame: Frame, class_names: Sequence[str]
+) -> KittiObjects:
+    """LiDAR detections as KITTI result objects; detections outside the image are dropped."""
+    boxes = detections.boxes.detach().cpu().double().numpy().reshape(-1, 7)
+    scores = detections.scores.detach().cpu().double().numpy()
+    labels = detections.labels.detach().cpu().numpy()
+    boxes2d, valid = boxes3d_to_boxes2d(boxes, frame.calib)
+    boxes, scores, labels, boxes2d = boxes[valid], scores[valid], labels[valid], boxes2d[valid]
+    location, dims, ry = lidar_to_camera_boxes(boxes, frame.calib)
+    n = len(boxes)
+    names = np.array([class_names[int(i)] for i in labels], dtype=str) if n else np.zeros((0,), str)
+    return KittiObjects(
+        frame_id=frame.frame_id,
+        names=names,
+        truncation=np.zeros(n),
+        occlusion=np.zeros(n, dtype=np.int64),
+        alpha=observation_angle(location, ry) if n else np.zeros(0),
+        bbox=boxes2d.reshape(-1, 4),
+        dimensions=dims,
+        location=location,
+        rotation_y=ry,
+        score=scores,
+    )
+
+
+@torch.no_grad()
+def predict_frames(
+    model: torch.nn.Module, frames: Sequence[Frame], *, batch_size: int = 4
+) -> list[Detections3D]:
+    """Eval-mode detections of ``frames`` (the model is left in eval mode)."""
+    model.eval()
+    out: list[Detections3D] = []
+    for start in range(0, len(frames), batch_size):
+        batch = collate(list(frames[start : start + batch_size]), None)
+        batch.targets = None
+        out += model(batch).detections
+    return out
+
+
+def kitti_ap(
+    model: torch.nn.Module,
+    frames: Sequence[Frame],
+    *,
+    class_name: str = "Car",
+    metric: str = "3d",
+    difficulty: int = 1,
+    overlaps: str = "loose",
+) -> float:
+    """AP R40 (percent) of ``model`` on ``frames``; defaults: Car 3D moderate at IoU 0.5."""
+    detections = predict_frames(model, frames)
+    evaluator = KittiEvaluator(classes=[class_name], metrics=[metric], overlaps=overlaps)
+    for frame, det in zip(frames, detections):
+        evaluator.process(frame_to_kitti(frame), detections_to_kitti(det, frame, model.class_names))
+    ap = evaluator.evaluate().get(class_name, metric).r40
+    if ap is None:
+        raise ValueError(f"KITTI {metric} AP of {class_name} could not be evaluated")
+    return float(ap[difficulty])
+
+
+@torch.no_grad()
+def recalibrate_batchnorm(
+    model: torch.nn.Module, frames: Sequence[Frame], *, batch_size: int = 2
+) -> None:
+    """Recompute every BatchNorm's running statistics as the plain average over ``frames``.
+
+    A short run cannot wait for the running averages (momentum 0.01 in the published plans)
+    to forget their initial values; this pass (\"precise BN\") replaces them with the
+    statistics of the trained network on the given frames. The model is left in eval mode.
+    """
+    norms = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    saved = [m.momentum for m in norms]
+    for m in norms:
+        m.reset_running_stats()
+        m.momentum = None  # cumulative average
+    model.train()
+    for start in range(0, len(frames), batch_size):
+        batch = collate(list(frames[start : start + batch_size]), None)
+        batch.targets = None
+        model(batch)
+    for m, momentum in zip(norms, saved):
+        m.momentum = momentum
+    model.eval()
+
+
+def train_steps(
+    model: torch.nn.Module,
+    frames: Sequence[Frame],
+    *,
+    steps: int,
+    batch_size: int = 2,
+    lr: float = 3e-3,
+    weight_decay: float = 0.01,
+    seed: int = 0,
+    precise_bn: bool = True,
+) -> list[float]:
+    """AdamW with one-cycle learning rate for ``steps`` batches of shuffled ``frames``.
+
+    With ``precise_bn`` the BatchNorm statistics are recomputed on ``frames`` at the end
+    (:func:`recalibrate_batchnorm`). Returns the total loss of every step.
+    """
+    generator = torch.Generator().manual_seed(seed)
+    model.train()
+    optimizer = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay)
+    schedule = torch.optim.lr_scheduler.OneCycleLR(
+        optimizer, max_lr=lr, total_steps=steps, pct_start=0.3
+    )
+    history: list[float] = []
+    order: list[int] = []
+    for _ in range(steps):
+        if len(order) < batch_size:
+            order += torch.randperm(len(frames), generator=generator).tolist()
+        chosen, order = order[:batch_size], order[batch_size:]
+        batch = collate([frames[i] for i in chosen], None)
+        losses = model(batch).losses
+        total = sum(losses.values())
+        optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
+        optimizer.step()
+        schedule.step()
+        history.append(float(total.detach()))
+    if precise_bn:
+        recalibrate_batchnorm(model, frames, batch_size=batch_size)
+    return history
