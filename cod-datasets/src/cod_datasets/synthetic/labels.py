@@ -59,7 +59,7 @@ class FrameLabels:
 class LabelRules:
     """Thresholds for turning an object into a DontCare region."""
 
-    min_height: float = 15.0
+    min_height: float = 25.0
     max_distance: float = 75.0
     min_pixels: int = 40
 

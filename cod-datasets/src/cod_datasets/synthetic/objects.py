@@ -21,7 +21,7 @@ from cod_datasets.synthetic.primitives import (
     rotation_y,
 )
 
-MARGIN = 0.04
+MARGIN = 0.02
 
 #: (mean, std) of (length, width, height) in metres per class; KITTI training-set statistics.
 CLASS_SIZES: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
@@ -135,7 +135,7 @@ def car_parts(size: np.ndarray, rng: np.random.Generator, *, van: bool = False) 
     paint = np.clip(paint, 0, 1)
     refl = float(0.12 + 0.35 * paint.mean() + rng.uniform(-0.04, 0.04))
     radius = min(0.2 * h + 0.02, 0.36) if not van else 0.34
-    clearance = 0.55 * radius
+    clearance = 0.04  # sills and bumpers reach down close to the road
     bottom = -h / 2
     body_top = bottom + (0.55 if not van else 0.5) * h
     parts = [
@@ -161,9 +161,9 @@ def car_parts(size: np.ndarray, rng: np.random.Generator, *, van: bool = False) 
             1,
         )
     )
-    wheel_x = 0.5 * l - max(0.17 * l, radius + 0.12)
+    wheel_x = 0.5 * l - max(0.15 * l, radius + 0.08)
     half_width = 0.11
-    wheel_y = w / 2 - half_width - 0.02
+    wheel_y = w / 2 - half_width - 0.01
     for sx in (1, -1):
         for sy in (1, -1):
             parts.append(
@@ -191,14 +191,14 @@ def pedestrian_parts(size: np.ndarray, rng: np.random.Generator) -> list[Part]:
     bottom = -h / 2
     hip_z = bottom + leg_len
     leg_half = 0.07
-    stride = min(np.arcsin(min((l / 2 - leg_half) / leg_len, 0.6)), rng.uniform(0.1, 0.45))
+    stride = min(np.arcsin(min((l / 2 - leg_half) / leg_len, 0.6)), rng.uniform(0.05, 0.25))
     parts = []
     for side, sign in ((1, 1.0), (-1, -1.0)):
         angle = sign * stride
-        foot = np.array([-np.sin(angle) * leg_len, side * 0.09, hip_z - np.cos(angle) * leg_len])
+        foot = np.array([-np.sin(angle) * leg_len, side * 0.13, hip_z - np.cos(angle) * leg_len])
         parts.append(
             _segment(
-                (0.0, side * 0.09, hip_z), foot, leg_half, 0.07, Material.CLOTH, cloth_leg, 0.2, 3
+                (0.0, side * 0.13, hip_z), foot, leg_half, 0.07, Material.CLOTH, cloth_leg, 0.2, 3
             )
         )
     head_r = 0.11 * h / 1.73
@@ -215,16 +215,32 @@ def pedestrian_parts(size: np.ndarray, rng: np.random.Generator) -> list[Part]:
             4,
         )
     )
-    arm_len = 0.33 * h
-    for side, sign in ((1, -1.0), (-1, 1.0)):
-        angle = sign * stride * 0.8
-        y = side * (torso_half_w + arm_half + 0.01)
-        hand = np.array([-np.sin(angle) * arm_len, y, shoulder_z - np.cos(angle) * arm_len])
+    if rng.random() < 0.5:  # a backpack
+        bag = _CLOTH[rng.integers(len(_CLOTH))] * 0.85
         parts.append(
-            _segment(
-                (0.0, y, shoulder_z), hand, arm_half, arm_half, Material.CLOTH, cloth_top, 0.25, 5
+            _box_part(
+                (-0.2, 0.0, shoulder_z - 0.25),
+                (0.08, torso_half_w * 0.85, 0.2),
+                Material.CLOTH,
+                bag,
+                0.25,
+                9,
             )
         )
+    upper, fore = 0.17 * h, 0.16 * h
+    reach = np.sin(stride) * leg_len  # the feet's reach along the heading
+    for side, sign in ((1, -1.0), (-1, 1.0)):
+        # Bent arms swinging against the legs: the elbow goes back, the hand forward, so each
+        # side of the body spans the stride like the feet do (the silhouette fills its box).
+        y = side * (torso_half_w + arm_half + 0.01)
+        elbow_x = -sign * min(0.6 * reach, 0.8 * upper)
+        elbow = np.array([elbow_x, y, shoulder_z - np.sqrt(upper**2 - elbow_x**2)])
+        hand_x = sign * min(reach, 0.9 * fore)
+        hand = elbow + np.array(
+            [hand_x - elbow_x, 0.0, -np.sqrt(max(fore**2 - (hand_x - elbow_x) ** 2, 0.01))]
+        )
+        for a, b in (((0.0, y, shoulder_z), elbow), (elbow, hand)):
+            parts.append(_segment(a, b, arm_half, arm_half, Material.CLOTH, cloth_top, 0.25, 5))
     parts.append(
         Part(
             kind=ELLIPSOID,
@@ -273,6 +289,19 @@ def cyclist_parts(size: np.ndarray, rng: np.random.Generator) -> list[Part]:
             8,
         )
     )
+    if True:  # rear rack with two panniers
+        bag = _CLOTH[rng.integers(len(_CLOTH))] * 0.9
+        for side in (1, -1):
+            parts.append(
+                _box_part(
+                    (-wx - radius + 0.2, side * (w / 2 - 0.07), hub_z + 0.22),
+                    (0.2, 0.07, 0.17),
+                    Material.CLOTH,
+                    bag,
+                    0.3,
+                    9,
+                )
+            )
     cloth_top = _CLOTH[rng.integers(len(_CLOTH))]
     cloth_leg = _CLOTH[rng.integers(len(_CLOTH))] * 0.8
     skin = _SKIN[rng.integers(len(_SKIN))]
@@ -287,8 +316,8 @@ def cyclist_parts(size: np.ndarray, rng: np.random.Generator) -> list[Part]:
         pedal = bracket + np.array(
             [0.17 * np.cos(crank + phase), 0.0, 0.17 * np.sin(crank + phase)]
         )
-        knee = (hip + pedal) / 2 + np.array([0.22, 0.0, 0.08])
-        y = side * 0.1
+        knee = (hip + pedal) / 2 + np.array([0.22, side * 0.04, 0.08])
+        y = side * 0.12
         for a, b in ((hip, knee), (knee, pedal)):
             parts.append(
                 _segment(
@@ -323,6 +352,46 @@ def cyclist_parts(size: np.ndarray, rng: np.random.Generator) -> list[Part]:
         )
     )
     return parts
+
+
+def part_extent(parts: list[Part]) -> tuple[np.ndarray, np.ndarray]:
+    """``(low (3,), high (3,))`` of the parts' bounding boxes in the object frame."""
+    from cod_datasets.synthetic.primitives import CORNER_SIGNS
+
+    corners = []
+    for p in parts:
+        half = p.size.copy()
+        if p.kind == CYLINDER:
+            half[1] = half[0]
+        corners.append((CORNER_SIGNS * half) @ p.rot.T + p.center)
+    stacked = np.concatenate(corners)
+    return stacked.min(axis=0), stacked.max(axis=0)
+
+
+def fit_label(parts: list[Part]) -> tuple[list[Part], np.ndarray]:
+    """Parts re-centred in their tight label box, and the box size (l, w, h).
+
+    The box is the parts' extent plus ``MARGIN`` on the sides and the top; its bottom is the
+    parts' lowest point (wheels and feet stand on the ground), as a careful annotator draws it.
+    """
+    low, high = part_extent(parts)
+    low = low - np.array([MARGIN, MARGIN, 0.0])
+    high = high + MARGIN
+    centre = (low + high) / 2
+    moved = [
+        Part(
+            kind=p.kind,
+            center=p.center - centre,
+            rot=p.rot,
+            size=p.size,
+            material=p.material,
+            color=p.color,
+            reflectivity=p.reflectivity,
+            part=p.part,
+        )
+        for p in parts
+    ]
+    return moved, high - low
 
 
 PART_BUILDERS: dict[str, Callable[[np.ndarray, np.random.Generator], list[Part]]] = {

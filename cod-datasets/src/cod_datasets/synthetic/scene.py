@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cod_datasets.synthetic.layout import RoadFrame, RoadLayout, add_background, sample_layout
-from cod_datasets.synthetic.objects import PART_BUILDERS, SceneObject
+from cod_datasets.synthetic.objects import PART_BUILDERS, SceneObject, fit_label
 from cod_datasets.synthetic.placement import PlacementCounts, footprint, place_objects
 from cod_datasets.synthetic.primitives import FrozenPrimitives, PrimitiveSet, rotation_z
 from cod_datasets.synthetic.rigs import SensorRig
@@ -148,10 +148,10 @@ def build_scene(rng: np.random.Generator, rig: SensorRig, options: SceneOptions)
     )
     objects: list[SceneObject] = []
     for p in placements:
-        parts = PART_BUILDERS[p.name](p.size, rng)
-        centre = frame.to_rig(np.asarray(p.s), np.asarray(p.d), p.z_bottom + p.size[2] / 2)
+        parts, size = fit_label(PART_BUILDERS[p.name](p.size, rng))
+        centre = frame.to_rig(np.asarray(p.s), np.asarray(p.d), p.z_bottom + size[2] / 2)
         yaw = float(np.arctan2(np.sin(p.yaw + frame.psi), np.cos(p.yaw + frame.psi)))
-        box = np.array([*centre, *p.size, yaw])
+        box = np.array([*centre, *size, yaw])
         R = rotation_z(yaw)
         index = len(objects)
         for part in parts:

@@ -1,0 +1,163 @@
+"""``cod data``: generate synthetic datasets, look at a frame, count a dataset's labels."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import click
+
+from cod_core.errors import CodInputError
+
+
+def detect_format(root: Path) -> str:
+    """``kitti`` or ``dair-v2x-i`` from a dataset root's layout."""
+    if (root / "training").is_dir() or (root / "testing").is_dir():
+        return "kitti"
+    if (root / "data_info.json").is_file() or (root / "velodyne").is_dir():
+        return "dair-v2x-i"
+    raise CodInputError(
+        "not a KITTI (training/, testing/) or DAIR-V2X-I (data_info.json, velodyne/) root",
+        path=root,
+    )
+
+
+def open_dataset(root: Path, split: str, fmt: str, *, lidar_only: bool = False):
+    """The adapter for ``root``; DAIR frames without an image are read LiDAR-only."""
+    fmt = detect_format(root) if fmt == "auto" else fmt
+    if fmt == "kitti":
+        from cod_datasets.kitti import KittiDataset
+
+        return KittiDataset(root, split, lidar_only=lidar_only)
+    from cod_datasets.dair import DairV2XIDataset
+
+    return DairV2XIDataset(root, split, lidar_only=lidar_only)
+
+
+def _parse_split(text: str | None) -> dict[str, int] | None:
+    if not text:
+        return None
+    out: dict[str, int] = {}
+    for item in text.split(","):
+        name, sep, count = item.partition("=")
+        if not sep or not count.strip().isdigit():
+            raise click.BadParameter(
+                f"expected NAME=COUNT[,NAME=COUNT...], got {item!r}", param_hint="--split"
+            )
+        out[name.strip()] = int(count)
+    return out
+
+
+@click.group("data")
+def data() -> None:
+    """Datasets: generate synthetic data, show a frame, print label statistics."""
+
+
+@data.command("synth")
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(["kitti", "dair-v2x-i"]),
+    default="kitti",
+    show_default=True,
+)
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True)
+@click.option("--frames", type=click.IntRange(min=1), required=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--split", "split_text", help="frames per split in id order, e.g. train=80,val=20")
+def synth_command(fmt: str, out_dir: Path, frames: int, seed: int, split_text: str | None) -> None:
+    """Write a synthetic dataset in the real KITTI or DAIR-V2X-I file formats."""
+    from cod_datasets.synthetic import write_synthetic_dataset
+
+    split = _parse_split(split_text)
+    start = time.perf_counter()
+    try:
+        write_synthetic_dataset(out_dir=out_dir, format=fmt, frames=frames, seed=seed, split=split)
+    except ValueError as exc:
+        raise click.ClickException(str(exc)) from None
+    elapsed = time.perf_counter() - start
+    click.echo(
+        f"wrote {frames} {fmt} frames to {out_dir} in {elapsed:.1f} s ({frames / elapsed:.1f} frames/s)"
+    )
+
+
+@data.command("show")
+@click.argument("root", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--frame", "frame_id", required=True, help="frame id, e.g. 000003")
+@click.option("--out", "out_path", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@click.option(
+    "--split", default="all", show_default=True, help="split to look in (all: every frame)"
+)
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(["auto", "kitti", "dair-v2x-i"]),
+    default="auto",
+    show_default=True,
+)
+def show_command(root: Path, frame_id: str, out_path: Path, split: str, fmt: str) -> None:
+    """Draw a frame: image with 2D and projected 3D boxes, and a bird's-eye view with the points."""
+    from cod_datasets.show import write_frame_view
+
+    try:
+        dataset = _dataset_with_frame(root, split, fmt, frame_id)
+        try:
+            frame = dataset.prepare(dataset.load(frame_id))
+        except CodInputError as exc:
+            if "image file not found" not in str(exc):
+                raise
+            click.echo(f"note: {exc}; drawing the bird's-eye view only", err=True)
+            dataset = _dataset_with_frame(root, split, fmt, frame_id, lidar_only=True)
+            frame = dataset.prepare(dataset.load(frame_id))
+        write_frame_view(frame, out_path)
+    except CodInputError as exc:
+        raise click.ClickException(str(exc)) from None
+    click.echo(f"wrote {out_path}")
+
+
+def _dataset_with_frame(
+    root: Path, split: str, fmt: str, frame_id: str, *, lidar_only: bool = False
+):
+    resolved = detect_format(root) if fmt == "auto" else fmt
+    if split == "all" and resolved == "kitti":
+        split = next(
+            (
+                s
+                for s in ("trainval", "train", "val", "test")
+                if (root / "ImageSets" / f"{s}.txt").is_file()
+                and frame_id in (root / "ImageSets" / f"{s}.txt").read_text().split()
+            ),
+            "train",
+        )
+    dataset = open_dataset(root, split, resolved, lidar_only=lidar_only)
+    if frame_id not in dataset.frame_ids:
+        raise CodInputError(
+            f"no frame {frame_id!r} in split {split!r} ({len(dataset)} frames)", path=root
+        )
+    return dataset
+
+
+@data.command("stats")
+@click.argument("root", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--split", default="train", show_default=True)
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(["auto", "kitti", "dair-v2x-i"]),
+    default="auto",
+    show_default=True,
+)
+def stats_command(root: Path, split: str, fmt: str) -> None:
+    """Objects per class, per KITTI difficulty and per distance."""
+    from rich.console import Console
+
+    from cod_datasets.stats import collect_stats, stats_tables
+
+    try:
+        dataset = open_dataset(root, split, fmt, lidar_only=True)
+        stats = collect_stats(dataset)
+    except CodInputError as exc:
+        raise click.ClickException(str(exc)) from None
+    console = Console()
+    for table in stats_tables(stats, f"{root} [{split}]"):
+        console.print(table)

@@ -1,0 +1,350 @@
+"""The DAIR-V2X-I adapter (``dair-v2x-i``): the single-infrastructure-side layout.
+
+Layout::
+
+    ROOT/data_info.json                            (optional: else every velodyne/*.pcd)
+    ROOT/image/{id}.jpg
+    ROOT/velodyne/{id}.pcd                         (virtual-LiDAR frame; ascii, binary or LZF)
+    ROOT/calib/camera_intrinsic/{id}.json          (cam_K)
+    ROOT/calib/virtuallidar_to_camera/{id}.json    (rotation, translation)
+    ROOT/label/virtuallidar/{id}.json              (boxes fitted to the point cloud)
+    ROOT/split_data.json or ImageSets/{split}.txt  (optional split lists)
+
+Labels: ``3d_location`` is the box centre, ``3d_dimensions`` h/w/l with ``l`` along the heading
+and ``rotation`` the yaw about z in the virtual-LiDAR frame, so a box is
+``(x, y, z, l, w, h, rotation)`` as it stands. The official converter's length/width swap and
+yaw negation (DAIR-V2X issues #60, #126) are *not* repeated. Values may be strings.
+
+Classes: by default merged as the dataset's converter does (Car, Truck, Van, Bus → Car; Cyclist,
+Motorcyclist, Tricyclist → Cyclist; Pedestrian); ``class_merge=False`` keeps all ten types.
+The source types are kept in ``frame.meta["source_types"]``. ``truncated_state`` (0 none, 1/2
+truncated) becomes truncation 0.0 / 1.0, which KITTI's difficulty levels treat exactly as the
+converter's raw 0/1/2 column; ``occluded_state`` 0/1/2 is the KITTI occlusion level.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cod_core.errors import CodInputError
+from cod_core.geometry import (
+    Calibration,
+    CalibrationNoise,
+    boxes3d_to_boxes2d,
+    lidar_to_camera_boxes,
+    observation_angle,
+)
+from cod_core.structures import Annotations, Frame
+from cod_datasets.augmentation import AugmentationConfig
+from cod_datasets.fileio import image_size_from_header, read_image_rgb
+from cod_datasets.frame_sequence import FrameSequence
+from cod_datasets.labels import DEFAULT_CLASSES, class_labels
+from cod_datasets.pcd import read_pcd
+
+DAIR_CLASSES = (
+    "Car",
+    "Truck",
+    "Van",
+    "Bus",
+    "Pedestrian",
+    "Cyclist",
+    "Tricyclist",
+    "Motorcyclist",
+    "Barrowlist",
+    "Trafficcone",
+)
+CLASS_MERGE = {
+    "Truck": "Car",
+    "Van": "Car",
+    "Bus": "Car",
+    "Motorcyclist": "Cyclist",
+    "Tricyclist": "Cyclist",
+}
+_CANONICAL = {name.lower(): name for name in DAIR_CLASSES}
+
+
+def _read_json(path: Path, what: str) -> Any:
+    if not path.is_file():
+        raise CodInputError(f"{what} file not found", path=path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise CodInputError(f"not valid JSON ({exc})", path=path) from None
+
+
+def _number(value: Any, *, key: str, path: Path, index: int) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise CodInputError(
+            f"object {index}: {key} is not a number ({value!r})", path=path
+        ) from None
+    if not np.isfinite(out):
+        raise CodInputError(f"object {index}: {key} is NaN or infinite", path=path)
+    return out
+
+
+def parse_dair_label(path: Path) -> list[dict[str, Any]]:
+    """The objects of a ``label/virtuallidar`` (or ``label/camera``) JSON file, values as floats."""
+    data = _read_json(path, "label")
+    if not isinstance(data, list):
+        raise CodInputError("expected a JSON list of objects", path=path)
+    out = []
+    for i, obj in enumerate(data):
+        try:
+            loc, dims, box2d = obj["3d_location"], obj["3d_dimensions"], obj.get("2d_box")
+            raw_type = str(obj["type"])
+            item = {
+                "type": _CANONICAL.get(raw_type.lower(), raw_type),
+                "center": [
+                    _number(loc[k], key=f"3d_location.{k}", path=path, index=i) for k in "xyz"
+                ],
+                "lwh": [
+                    _number(dims[k], key=f"3d_dimensions.{k}", path=path, index=i) for k in "lwh"
+                ],
+                "yaw": _number(obj["rotation"], key="rotation", path=path, index=i),
+                "truncated": _number(
+                    obj.get("truncated_state", 0), key="truncated_state", path=path, index=i
+                ),
+                "occluded": _number(
+                    obj.get("occluded_state", 0), key="occluded_state", path=path, index=i
+                ),
+                "alpha": _number(obj.get("alpha", 0), key="alpha", path=path, index=i),
+                "box2d": None
+                if box2d is None
+                else [
+                    _number(box2d[k], key=f"2d_box.{k}", path=path, index=i)
+                    for k in ("xmin", "ymin", "xmax", "ymax")
+                ],
+            }
+        except (KeyError, TypeError) as exc:
+            raise CodInputError(f"object {i} lacks key {exc}", path=path) from None
+        out.append(item)
+    return out
+
+
+def placeholder_calibration() -> Calibration:
+    """Identity calibration for a LiDAR-only frame without calibration files (never project with it)."""
+    return Calibration(
+        P2=np.concatenate([np.eye(3), np.zeros((3, 1))], axis=1),
+        R0_rect=np.eye(3),
+        Tr_velo_to_cam=np.concatenate([np.eye(3), np.zeros((3, 1))], axis=1),
+        source="none: LiDAR-only frame without calibration files",
+    )
+
+
+class DairV2XIDataset(FrameSequence):
+    """DAIR-V2X-I frames of one split, read on access.
+
+    Args:
+        root: the ``single-infrastructure-side`` folder (or an ``infrastructure-side`` one).
+        split: a name in ``split_data.json`` / ``ImageSets``, or ``all``; without split lists
+            every frame belongs to every split.
+        class_merge: merge types as the official converter does (default) or keep all ten.
+        lidar_only: do not read images; frames without calibration files get an identity
+            placeholder calibration (``frame.meta["calibration_missing"]`` is True).
+        use_true_calibration: read ``calib/virtuallidar_to_camera_true`` when present (the
+            synthetic generator writes the exact extrinsic there).
+        drop_invalid_points: drop NaN points of organized PCDs instead of raising.
+    """
+
+    def __init__(
+        self,
+        root: str | os.PathLike[str],
+        split: str = "train",
+        *,
+        class_names: Sequence[str] | None = None,
+        class_merge: bool = True,
+        fov_only: bool = False,
+        calibration_noise: CalibrationNoise | None = None,
+        lidar_only: bool = False,
+        augment: AugmentationConfig | None = None,
+        use_true_calibration: bool = False,
+        drop_invalid_points: bool = False,
+    ) -> None:
+        names = (
+            class_names
+            if class_names is not None
+            else (DEFAULT_CLASSES if class_merge else DAIR_CLASSES)
+        )
+        super().__init__(
+            class_names=names,
+            fov_only=fov_only,
+            calibration_noise=calibration_noise,
+            augment=augment,
+        )
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise CodInputError("dataset root not found", path=self.root)
+        self.split, self.class_merge, self.lidar_only = split, class_merge, lidar_only
+        self.use_true_calibration, self.drop_invalid_points = (
+            use_true_calibration,
+            drop_invalid_points,
+        )
+        self._entries = self._read_index()
+        self._ids = self._split_ids(sorted(self._entries))
+
+    def _read_index(self) -> dict[str, dict[str, str]]:
+        info_path = self.root / "data_info.json"
+        if not info_path.is_file():
+            velodyne = self.root / "velodyne"
+            if not velodyne.is_dir():
+                raise CodInputError("neither data_info.json nor a velodyne folder", path=self.root)
+            return {p.stem: {} for p in velodyne.glob("*.pcd")}
+        data = _read_json(info_path, "data_info")
+        if not isinstance(data, list):
+            raise CodInputError("expected a JSON list of frames", path=info_path)
+        entries = {}
+        for i, entry in enumerate(data):
+            if not isinstance(entry, dict) or "pointcloud_path" not in entry:
+                raise CodInputError(f"entry {i} lacks 'pointcloud_path'", path=info_path)
+            entries[str(entry.get("frame_id", Path(entry["pointcloud_path"]).stem))] = entry
+        return entries
+
+    def _split_ids(self, ids: list[str]) -> list[str]:
+        split_json = self.root / "split_data.json"
+        listing = self.root / "ImageSets" / f"{self.split}.txt"
+        if self.split == "all":
+            return ids
+        if split_json.is_file():
+            splits = _read_json(split_json, "split")
+            if self.split not in splits:
+                raise CodInputError(
+                    f"no split {self.split!r} (has: {', '.join(sorted(splits))})", path=split_json
+                )
+            wanted = {str(i) for i in splits[self.split]}
+            return [i for i in ids if i in wanted]
+        if listing.is_file():
+            wanted = {
+                line.strip()
+                for line in listing.read_text(encoding="utf-8").splitlines()
+                if line.strip()
+            }
+            return [i for i in ids if i in wanted]
+        return ids
+
+    @property
+    def frame_ids(self) -> list[str]:
+        return self._ids
+
+    def paths(self, frame_id: str) -> dict[str, Path]:
+        """The files of one frame (from ``data_info.json`` when it names them)."""
+        entry = self._entries.get(frame_id, {})
+        defaults = {
+            "pointcloud_path": f"velodyne/{frame_id}.pcd",
+            "image_path": f"image/{frame_id}.jpg",
+            "calib_camera_intrinsic_path": f"calib/camera_intrinsic/{frame_id}.json",
+            "calib_virtuallidar_to_camera_path": f"calib/virtuallidar_to_camera/{frame_id}.json",
+            "label_lidar_std_path": f"label/virtuallidar/{frame_id}.json",
+        }
+        get = {k: self.root / str(entry.get(k, v)) for k, v in defaults.items()}
+        paths = {
+            "velodyne": get["pointcloud_path"],
+            "image": get["image_path"],
+            "intrinsic": get["calib_camera_intrinsic_path"],
+            "extrinsic": get["calib_virtuallidar_to_camera_path"],
+            "label": get["label_lidar_std_path"],
+        }
+        if self.use_true_calibration:
+            true = self.root / "calib" / "virtuallidar_to_camera_true" / f"{frame_id}.json"
+            if true.is_file():
+                paths["extrinsic"] = true
+        return paths
+
+    def load(self, frame_id: str) -> Frame:
+        paths = self.paths(frame_id)
+        points, pcd_info = read_pcd(paths["velodyne"], drop_invalid=self.drop_invalid_points)
+        image, size = None, None
+        if self.lidar_only:
+            size = image_size_from_header(paths["image"]) if paths["image"].is_file() else None
+        else:
+            image = read_image_rgb(paths["image"])
+            size = image.shape[:2]
+        meta: dict[str, Any] = {
+            "dataset": "dair-v2x-i",
+            "split": self.split,
+            "pcd": pcd_info,
+            "paths": {k: str(v) for k, v in paths.items()},
+            "calibration_missing": False,
+        }
+        if paths["intrinsic"].is_file() or paths["extrinsic"].is_file() or not self.lidar_only:
+            calib = Calibration.from_dair_json(
+                intrinsic_path=paths["intrinsic"],
+                extrinsic_path=paths["extrinsic"],
+                image_size=size,
+            )
+        else:
+            calib = placeholder_calibration()
+            meta["calibration_missing"] = True
+        annotations = None
+        if paths["label"].is_file() or self.split != "test":
+            annotations, meta["source_types"] = self._annotations(
+                paths["label"], calib, size, meta["calibration_missing"]
+            )
+        return Frame(
+            frame_id=frame_id,
+            points=points,
+            image=image,
+            calib=calib,
+            annotations=annotations,
+            meta=meta,
+        )
+
+    def load_annotations(self, frame_id: str) -> Annotations | None:
+        paths = self.paths(frame_id)
+        if not paths["label"].is_file() and self.split == "test":
+            return None
+        has_calib = paths["intrinsic"].is_file() and paths["extrinsic"].is_file()
+        calib = (
+            Calibration.from_dair_json(
+                intrinsic_path=paths["intrinsic"], extrinsic_path=paths["extrinsic"]
+            )
+            if has_calib
+            else placeholder_calibration()
+        )
+        size = image_size_from_header(paths["image"]) if paths["image"].is_file() else None
+        return self._annotations(paths["label"], calib, size, not has_calib)[0]
+
+    def _annotations(
+        self, path: Path, calib: Calibration, size, no_calib: bool
+    ) -> tuple[Annotations, list[str]]:
+        objects = parse_dair_label(path)
+        source = [o["type"] for o in objects]
+        names = [CLASS_MERGE.get(t, t) if self.class_merge else t for t in source]
+        boxes = np.array(
+            [[*o["center"], *o["lwh"], o["yaw"]] for o in objects], np.float64
+        ).reshape(-1, 7)
+        boxes2d = np.array([o["box2d"] or [0, 0, 0, 0] for o in objects], np.float32).reshape(-1, 4)
+        missing2d = np.array([o["box2d"] is None for o in objects], bool)
+        alpha = np.array([o["alpha"] for o in objects], np.float32)
+        if not no_calib and len(objects):
+            location, _, ry = lidar_to_camera_boxes(boxes, calib)
+            alpha = np.asarray(observation_angle(location, ry), np.float32)
+            if missing2d.any() and size is not None:
+                projected, _ = boxes3d_to_boxes2d(boxes[missing2d], calib, size)
+                boxes2d[missing2d] = projected
+        annotations = Annotations(
+            boxes3d=boxes.astype(np.float32),
+            boxes2d=boxes2d,
+            labels=class_labels(names, self.class_names),
+            names=names,
+            truncation=np.array([min(o["truncated"], 1.0) for o in objects], np.float32),
+            occlusion=np.array([int(o["occluded"]) for o in objects], np.int64),
+            alpha=alpha,
+            dontcare_boxes2d=np.zeros((0, 4), np.float32),
+            class_names=self.class_names,
+        )
+        return annotations, source
+
+
+def build_dair(
+    root: str | os.PathLike[str], split: str = "train", **options: Any
+) -> DairV2XIDataset:
+    """The ``dair-v2x-i`` dataset builder registered with the plugin system."""
+    return DairV2XIDataset(root, split, **options)

@@ -1,0 +1,111 @@
+"""The lazy, indexable dataset every adapter returns: reads a frame's files on access.
+
+After an adapter has read a frame, the common options apply in this order: calibration noise
+(``calib_used``; the true calibration stays in ``calib``), the camera field-of-view crop of the
+points (through ``calib_used``, as a deployed system would crop), then training augmentation.
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any, overload
+
+import numpy as np
+
+from cod_core.geometry import CalibrationNoise, frame_seed, points_in_image
+from cod_core.structures import Annotations, Frame
+from cod_datasets.augmentation import AugmentationConfig, augment_frame
+
+
+class FrameSequence(Sequence[Frame]):
+    """A sequence of frames read on access. Subclasses implement :meth:`frame_ids` and :meth:`load`.
+
+    Args:
+        class_names: the training classes (labels index them).
+        fov_only: keep only points that project into the image.
+        calibration_noise: perturb ``calib_used`` per frame (seeded by the frame id).
+        augment: training augmentation, or None.
+    """
+
+    def __init__(
+        self,
+        *,
+        class_names: Sequence[str],
+        fov_only: bool = False,
+        calibration_noise: CalibrationNoise | None = None,
+        augment: AugmentationConfig | None = None,
+    ) -> None:
+        self.class_names = tuple(class_names)
+        self.fov_only = fov_only
+        self.calibration_noise = calibration_noise
+        self.augment = augment
+        self.epoch = 0
+
+    # ------------------------------------------------------------------ to implement
+    @property
+    @abstractmethod
+    def frame_ids(self) -> list[str]:
+        """The ids of the frames, in order."""
+
+    @abstractmethod
+    def load(self, frame_id: str) -> Frame:
+        """Read one frame's files (no noise, crop or augmentation)."""
+
+    @abstractmethod
+    def load_annotations(self, frame_id: str) -> Annotations | None:
+        """Read only one frame's labels (and what converting them needs), for statistics."""
+
+    # ------------------------------------------------------------------ sequence protocol
+    def __len__(self) -> int:
+        return len(self.frame_ids)
+
+    @overload
+    def __getitem__(self, index: int) -> Frame: ...
+
+    @overload
+    def __getitem__(self, index: slice) -> list[Frame]: ...
+
+    def __getitem__(self, index: int | slice) -> Frame | list[Frame]:
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(len(self)))]
+        n = len(self)
+        if not -n <= index < n:
+            raise IndexError(f"frame index {index} out of range for {n} frames")
+        return self.prepare(self.load(self.frame_ids[index % n]))
+
+    def set_epoch(self, epoch: int) -> None:
+        """Draw different augmentations in each epoch (still reproducible)."""
+        self.epoch = int(epoch)
+
+    def prepare(self, frame: Frame) -> Frame:
+        """Apply calibration noise, the FOV crop and augmentation to a loaded frame."""
+        if self.calibration_noise is not None and not self.calibration_noise.is_zero:
+            frame = replace(
+                frame, calib_used=self.calibration_noise.apply(frame.calib, frame.frame_id)
+            )
+            meta = dict(frame.meta)
+            meta["calibration_noise"] = self.calibration_noise.to_dict()
+            frame = replace(frame, meta=meta)
+        if self.fov_only and frame.image_size is not None:
+            keep = points_in_image(frame.points, frame.calib_used, frame.image_size)
+            frame = replace(frame, points=frame.points[np.asarray(keep)])
+        if self.augment is not None:
+            rng = np.random.default_rng(
+                [self.augment.seed, self.epoch, frame_seed(0, frame.frame_id)]
+            )
+            frame = augment_frame(frame, self.augment, rng)
+        return frame
+
+    def describe(self) -> dict[str, Any]:
+        """A summary for logs and ``meta.json``."""
+        return {
+            "frames": len(self),
+            "class_names": list(self.class_names),
+            "fov_only": self.fov_only,
+            "calibration_noise": None
+            if self.calibration_noise is None
+            else self.calibration_noise.to_dict(),
+            "augment": self.augment is not None,
+        }

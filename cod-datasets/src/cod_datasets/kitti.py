@@ -1,0 +1,150 @@
+"""The KITTI 3D object adapter (``kitti``).
+
+Layout::
+
+    ROOT/training/{velodyne/*.bin, image_2/*.png, calib/*.txt, label_2/*.txt}
+    ROOT/testing/{velodyne, image_2, calib}
+    ROOT/ImageSets/{train,val,trainval,test}.txt   (optional; else every id of the folder)
+
+Frames come with LiDAR-frame boxes (``cod_core.geometry.camera_to_lidar_boxes``) and every
+labelled object: training classes indexed, other types (Van, Person_sitting, ...) kept with
+``IGNORE_LABEL`` for evaluation, DontCare lines as regions.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from cod_core.errors import CodInputError
+from cod_core.geometry import Calibration, CalibrationNoise
+from cod_core.structures import Annotations, Frame
+from cod_datasets.augmentation import AugmentationConfig
+from cod_datasets.fileio import image_size_from_header, read_image_rgb, read_velodyne_bin
+from cod_datasets.frame_sequence import FrameSequence
+from cod_datasets.labels import DEFAULT_CLASSES, annotations_from_rows, read_kitti_label
+
+SPLIT_FOLDERS = {"train": "training", "val": "training", "trainval": "training", "test": "testing"}
+
+
+def split_folder(split: str) -> str:
+    """``training`` or ``testing``: the folder that holds ``split``'s frames."""
+    return SPLIT_FOLDERS.get(split, "training")
+
+
+def read_split_ids(root: Path, split: str, folder: Path) -> list[str]:
+    """Frame ids of ``split``: ``ImageSets/{split}.txt`` when present, else every velodyne file."""
+    listing = root / "ImageSets" / f"{split}.txt"
+    if listing.is_file():
+        return [
+            line.strip()
+            for line in listing.read_text(encoding="utf-8").splitlines()
+            if line.strip()
+        ]
+    if (root / "ImageSets").is_dir():
+        known = sorted(p.stem for p in (root / "ImageSets").glob("*.txt"))
+        raise CodInputError(
+            f"no split {split!r} (ImageSets has: {', '.join(known) or 'nothing'})", path=listing
+        )
+    velodyne = folder / "velodyne"
+    if not velodyne.is_dir():
+        raise CodInputError(
+            "no velodyne folder (is this a KITTI object dataset root?)", path=velodyne
+        )
+    return sorted(p.stem for p in velodyne.glob("*.bin"))
+
+
+class KittiDataset(FrameSequence):
+    """KITTI frames of one split, read on access.
+
+    Args:
+        root: dataset root (holds ``training/`` and/or ``testing/``).
+        split: ``train``, ``val``, ``trainval``, ``test`` or any ``ImageSets`` name.
+        lidar_only: do not read images (the image size still comes from the PNG header).
+        labels: read ``label_2`` (default: for every split but ``test``).
+        Other options: see :class:`~cod_datasets.frame_sequence.FrameSequence`.
+    """
+
+    def __init__(
+        self,
+        root: str | os.PathLike[str],
+        split: str = "train",
+        *,
+        class_names: Sequence[str] = DEFAULT_CLASSES,
+        fov_only: bool = False,
+        calibration_noise: CalibrationNoise | None = None,
+        lidar_only: bool = False,
+        augment: AugmentationConfig | None = None,
+        labels: bool | None = None,
+    ) -> None:
+        super().__init__(
+            class_names=class_names,
+            fov_only=fov_only,
+            calibration_noise=calibration_noise,
+            augment=augment,
+        )
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise CodInputError("dataset root not found", path=self.root)
+        self.split = split
+        self.folder = self.root / split_folder(split)
+        self.lidar_only = lidar_only
+        self.with_labels = (split != "test") if labels is None else labels
+        self._ids = read_split_ids(self.root, split, self.folder)
+
+    @property
+    def frame_ids(self) -> list[str]:
+        return self._ids
+
+    def paths(self, frame_id: str) -> dict[str, Path]:
+        """The files of one frame."""
+        f = self.folder
+        return {
+            "velodyne": f / "velodyne" / f"{frame_id}.bin",
+            "image": f / "image_2" / f"{frame_id}.png",
+            "calib": f / "calib" / f"{frame_id}.txt",
+            "label": f / "label_2" / f"{frame_id}.txt",
+        }
+
+    def load(self, frame_id: str) -> Frame:
+        paths = self.paths(frame_id)
+        points = read_velodyne_bin(paths["velodyne"])
+        image = None
+        if self.lidar_only:
+            size = image_size_from_header(paths["image"]) if paths["image"].is_file() else None
+        else:
+            image = read_image_rgb(paths["image"])
+            size = image.shape[:2]
+        calib = Calibration.from_kitti_file(paths["calib"], image_size=size)
+        annotations = None
+        if self.with_labels:
+            annotations = annotations_from_rows(
+                read_kitti_label(paths["label"]), calib, self.class_names
+            )
+        meta: dict[str, Any] = {
+            "dataset": "kitti",
+            "split": self.split,
+            "paths": {k: str(v) for k, v in paths.items()},
+        }
+        return Frame(
+            frame_id=frame_id,
+            points=points,
+            image=image,
+            calib=calib,
+            annotations=annotations,
+            meta=meta,
+        )
+
+    def load_annotations(self, frame_id: str) -> Annotations | None:
+        if not self.with_labels:
+            return None
+        paths = self.paths(frame_id)
+        calib = Calibration.from_kitti_file(paths["calib"])
+        return annotations_from_rows(read_kitti_label(paths["label"]), calib, self.class_names)
+
+
+def build_kitti(root: str | os.PathLike[str], split: str = "train", **options: Any) -> KittiDataset:
+    """The ``kitti`` dataset builder registered with the plugin system."""
+    return KittiDataset(root, split, **options)

@@ -1,0 +1,81 @@
+"""The entry point registers the datasets and the ``cod data`` commands."""
+
+from __future__ import annotations
+
+import click
+import numpy as np
+from click.testing import CliRunner
+
+from cod_core.plugins import get_dataset, list_datasets
+from cod_datasets import plugin
+
+
+def test_datasets_are_registered(synthetic_kitti):
+    names = {spec.name for spec in list_datasets()}
+    assert {"kitti", "dair-v2x-i", "synthetic"} <= names
+    ds = get_dataset("kitti").build(synthetic_kitti, "val")
+    assert len(ds) == 1 and ds[0].frame_id == "000003"
+
+
+def test_synthetic_dataset_generates_once(tmp_path):
+    build = get_dataset("synthetic").build
+    ds = build(tmp_path / "s", "train", frames=2, seed=5, generate_split={"train": 2})
+    stamp = (tmp_path / "s/training/velodyne/000000.bin").stat().st_mtime_ns
+    again = build(
+        tmp_path / "s", "train", frames=2, seed=5, generate_split={"train": 2}, fov_only=True
+    )
+    assert (tmp_path / "s/training/velodyne/000000.bin").stat().st_mtime_ns == stamp
+    assert len(ds) == len(again) == 2 and len(again[0].points) < len(ds[0].points)
+
+
+def _cli() -> click.Group:
+    group = click.Group("cod")
+    plugin.cod_register_commands(group)
+    return group
+
+
+def test_cli_synth_show_stats(tmp_path):
+    runner = CliRunner()
+    out = tmp_path / "set"
+    result = runner.invoke(
+        _cli(),
+        [
+            "data",
+            "synth",
+            "--out",
+            str(out),
+            "--frames",
+            "2",
+            "--seed",
+            "1",
+            "--split",
+            "train=1,val=1",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert "frames/s" in result.output
+    assert (out / "ImageSets/val.txt").read_text() == "000001\n"
+    picture = tmp_path / "view.png"
+    result = runner.invoke(
+        _cli(), ["data", "show", str(out), "--frame", "000001", "--out", str(picture)]
+    )
+    assert result.exit_code == 0, result.output
+    import cv2
+
+    image = cv2.imread(str(picture))
+    assert image.shape[1] == 1242 and image.shape[0] > 375 + 300
+    assert len(np.unique(image.reshape(-1, 3), axis=0)) > 1000
+    result = runner.invoke(_cli(), ["data", "stats", str(out), "--split", "train"])
+    assert result.exit_code == 0, result.output
+    assert "easy" in result.output and "0–20 m" in result.output
+
+
+def test_cli_errors_are_one_line(tmp_path):
+    runner = CliRunner()
+    result = runner.invoke(
+        _cli(),
+        ["data", "synth", "--out", str(tmp_path / "x"), "--frames", "2", "--split", "train=5"],
+    )
+    assert result.exit_code != 0 and "adding up to frames=2" in result.output
+    result = runner.invoke(_cli(), ["data", "stats", str(tmp_path)])
+    assert result.exit_code != 0 and "not a KITTI" in result.output
