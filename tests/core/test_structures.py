@@ -78,3 +78,12 @@ def test_detection_shapes_are_checked() -> None:
             labels=torch.zeros(2, dtype=torch.long),
             ids=torch.zeros(2, dtype=torch.long),
         )
+
+
+def test_lidar_only_frame_without_calibration() -> None:
+    frame = Frame(frame_id="7", points=np.zeros((3, 4)), image=None, calib=None)
+    assert frame.calib is None and frame.calib_used is None and frame.image_size is None
+    batch = collate([frame], image_size=(192, 640))
+    assert batch.images is None and batch.calib == [None]
+    with pytest.raises(ValueError, match="needs a calibration"):
+        Frame(frame_id="7", points=np.zeros((3, 4)), image=np.zeros((4, 4, 3), np.uint8), calib=None)

@@ -25,8 +25,8 @@ class Batch:
         image_scale: (B,) factor from original pixels to input pixels (aspect kept).
         image_offset: (B, 2) ``(dx, dy)`` added after scaling (padding is at right and bottom, so 0).
         original_sizes: (B, 2) ``(height, width)`` of the original images.
-        calib: B true calibrations (the dataset's own).
-        calib_used: B calibrations that projections use (true or noisy).
+        calib: B true calibrations (the dataset's own); None for LiDAR-only frames without one.
+        calib_used: B calibrations that projections use (true or noisy); None likewise.
         targets: B :class:`Annotations` as tensors (boxes in LiDAR frame and original pixels), or None.
     """
 
@@ -36,8 +36,8 @@ class Batch:
     image_scale: torch.Tensor
     image_offset: torch.Tensor
     original_sizes: torch.Tensor
-    calib: list[Calibration]
-    calib_used: list[Calibration]
+    calib: list[Calibration | None]
+    calib_used: list[Calibration | None]
     targets: list[Annotations] | None
 
     def __len__(self) -> int:

@@ -19,7 +19,8 @@ class Frame:
         frame_id: the dataset's id (``"000123"``), also the result file's stem.
         points: (N, 4) float32 ``(x, y, z, intensity)`` in the LiDAR frame.
         image: (H, W, 3) uint8 RGB, or None in LiDAR-only mode.
-        calib: the dataset's own (true) calibration.
+        calib: the dataset's own (true) calibration; None only for a LiDAR-only frame whose
+            dataset ships no calibration (nothing can then be projected into an image).
         calib_used: the calibration projections use — ``calib`` itself, or a noisy copy
             (:class:`~cod_core.geometry.CalibrationNoise`) standing for a misaligned sensor.
         annotations: ground truth, or None for unlabelled frames.
@@ -29,7 +30,7 @@ class Frame:
     frame_id: str
     points: np.ndarray
     image: np.ndarray | None
-    calib: Calibration
+    calib: Calibration | None
     annotations: Annotations | None = None
     calib_used: Calibration | None = None
     meta: dict[str, Any] = field(default_factory=dict)
@@ -48,10 +49,14 @@ class Frame:
                     f"got {image.shape} {image.dtype}"
                 )
             self.image = image
+            if self.calib is None:
+                raise ValueError(f"frame {self.frame_id}: a frame with an image needs a calibration")
             if self.calib.image_size is None:
                 self.calib = self.calib.with_image_size(image.shape[:2])
         if self.calib_used is None:
             self.calib_used = self.calib
+        elif self.calib is None:
+            raise ValueError(f"frame {self.frame_id}: calib_used given without calib")
         elif self.calib_used.image_size is None and self.calib.image_size is not None:
             self.calib_used = self.calib_used.with_image_size(self.calib.image_size)
 
@@ -60,4 +65,4 @@ class Frame:
         """``(height, width)`` of the original image, when known."""
         if self.image is not None:
             return int(self.image.shape[0]), int(self.image.shape[1])
-        return self.calib.image_size
+        return None if self.calib is None else self.calib.image_size
