@@ -82,62 +82,44 @@ def plugins_command(as_json: bool) -> None:
     Console().print(table)
 
 
+def _print_listing(title: str, rows: list[dict[str, str | list[str]]], as_json: bool) -> None:
+    """Rows of a listing as JSON, or as a rich table (lists joined by commas)."""
+    if as_json:
+        click.echo(json.dumps(rows, indent=2))
+        return
+    table = Table(title=title)
+    for column in rows[0] if rows else ("name",):
+        table.add_column(column)
+    for row in rows:
+        table.add_row(*(", ".join(v) if isinstance(v, list) else v for v in row.values()))
+    Console().print(table)
+
+
 @cli.command("detectors")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
 def detectors_command(as_json: bool) -> None:
     """List the registered 3D detectors and their presets."""
-    specs = list_detectors()
-    if as_json:
-        click.echo(
-            json.dumps(
-                [
-                    {
-                        "name": s.name,
-                        "description": s.description,
-                        "presets": sorted(s.presets),
-                        "plugin": s.plugin,
-                    }
-                    for s in specs
-                ],
-                indent=2,
-            )
-        )
-        return
-    table = Table(title="cod detectors")
-    for column in ("name", "presets", "plugin", "description"):
-        table.add_column(column)
-    for spec in specs:
-        table.add_row(spec.name, ", ".join(sorted(spec.presets)), spec.plugin, spec.description)
-    Console().print(table)
+    rows = [
+        {
+            "name": s.name,
+            "presets": sorted(s.presets),
+            "plugin": s.plugin,
+            "description": s.description,
+        }
+        for s in list_detectors()
+    ]
+    _print_listing("cod detectors", rows, as_json)
 
 
 @cli.command("datasets")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
 def datasets_command(as_json: bool) -> None:
     """List the registered dataset adapters."""
-    specs = list_datasets()
-    if as_json:
-        click.echo(
-            json.dumps(
-                [
-                    {
-                        "name": s.name,
-                        "description": s.description,
-                        "splits": list(s.splits),
-                        "plugin": s.plugin,
-                    }
-                    for s in specs
-                ],
-                indent=2,
-            )
-        )
-        return
-    table = Table(title="cod datasets")
-    for column in ("name", "splits", "plugin", "description"):
-        table.add_column(column)
-    for spec in specs:
-        table.add_row(spec.name, ", ".join(spec.splits), spec.plugin, spec.description)
-    Console().print(table)
+    rows = [
+        {"name": s.name, "splits": list(s.splits), "plugin": s.plugin, "description": s.description}
+        for s in list_datasets()
+    ]
+    _print_listing("cod datasets", rows, as_json)
 
 
 cli.add_command(bench)
