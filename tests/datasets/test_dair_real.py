@@ -22,7 +22,8 @@ def test_lidar_only_frame_reads_points_and_boxes(dair_samples):
     assert frame.points.shape == (53_653, 4)
     assert np.isfinite(frame.points).all()
     assert frame.meta["pcd"]["encoding"] == "binary_compressed"
-    assert frame.meta["calibration_missing"] is True
+    # The sample ships no calibration: the frame has none (not a placeholder) and no image size.
+    assert frame.calib is None and frame.calib_used is None and frame.image_size is None
     objects = _json_objects(dair_samples)
     ann = frame.annotations
     assert len(ann) == len(objects) == 8
@@ -51,6 +52,51 @@ def test_lidar_only_frame_reads_points_and_boxes(dair_samples):
     inside = points_in_boxes(frame.points, np.asarray(ann.boxes3d)).sum(axis=1)
     assert (inside > 0).all(), inside
     assert inside[np.array(ann.names) == "Car"].min() >= 20
+    # Without a calibration the 2D boxes and alpha are the annotators' values from the file.
+    box2d = [[float(o["2d_box"][k]) for k in ("xmin", "ymin", "xmax", "ymax")] for o in objects]
+    np.testing.assert_allclose(ann.boxes2d, box2d, rtol=1e-6)
+    assert frame.meta["boxes2d_known"] == [True] * 8
+    np.testing.assert_allclose(ann.alpha, [float(o["alpha"]) for o in objects])
+
+
+def test_lidar_only_frame_without_calibration_or_2d_box(dair_samples, tmp_path):
+    """An object lacking ``2d_box`` in a frame without calibration: 2D box unknown, flagged."""
+    objects = _json_objects(dair_samples)
+    del objects[3]["2d_box"]
+    (tmp_path / "label" / "virtuallidar").mkdir(parents=True)
+    (tmp_path / "label" / "virtuallidar" / "001366.json").write_text(json.dumps(objects))
+    (tmp_path / "velodyne").mkdir()
+    (tmp_path / "velodyne" / "001366.pcd").symlink_to(dair_samples / "velodyne" / "001366.pcd")
+    dataset = DairV2XIDataset(tmp_path, "train", lidar_only=True)
+    frame = dataset[0]
+    assert frame.calib is None
+    known = frame.meta["boxes2d_known"]
+    assert known == [i != 3 for i in range(8)]
+    assert np.asarray(frame.annotations.boxes2d)[3].tolist() == [0.0, 0.0, 0.0, 0.0]
+    assert dataset.load_annotations("001366").boxes2d.shape == (8, 4)
+
+
+def test_frame_without_calibration_is_augmented_and_not_perturbed(dair_samples):
+    from cod_core.geometry import CalibrationNoise
+    from cod_datasets.augmentation import AugmentationConfig
+
+    plain = DairV2XIDataset(dair_samples, "train", lidar_only=True)[0]
+    dataset = DairV2XIDataset(
+        dair_samples,
+        "train",
+        lidar_only=True,
+        augment=AugmentationConfig(seed=1),
+        calibration_noise=CalibrationNoise.isotropic(rotation_deg=1.0, translation_m=0.1),
+    )
+    frame = dataset[0]
+    assert frame.calib is None and frame.calib_used is None
+    assert "calibration_noise" not in frame.meta
+    aug = frame.meta["augmentation"]
+    assert aug["flip"] is False  # no image size: no flip
+    # Rotation and scaling moved points and boxes together: the same points stay inside.
+    before = points_in_boxes(plain.points, np.asarray(plain.annotations.boxes3d)).sum(axis=1)
+    after = points_in_boxes(frame.points, np.asarray(frame.annotations.boxes3d)).sum(axis=1)
+    assert aug["rotation"] != 0.0 and np.abs(before - after).max() <= 2, (before, after)
 
 
 def test_all_ten_classes_without_merge(dair_samples):

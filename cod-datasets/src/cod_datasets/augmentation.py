@@ -13,7 +13,8 @@ Every geometric step changes the point cloud, the 3D boxes *and* the calibration
   is the pixel mirror. 2D boxes mirror; ``alpha' = π - alpha``.
 - Photometric jitter (brightness, contrast, saturation, hue) changes pixel values only.
 
-Both the true calibration and ``calib_used`` (possibly noisy) get the same update.
+Both the true calibration and ``calib_used`` (possibly noisy) get the same update; a LiDAR-only
+frame without calibration (``calib=None``) is rotated and scaled and keeps ``calib=None``.
 """
 
 from __future__ import annotations
@@ -99,8 +100,10 @@ def _rotate_scale(frame: Frame, angle: float, scale: float) -> Frame:
         frame,
         points=points,
         annotations=ann,
-        calib=rotate_scale_calibration(frame.calib, angle, scale),
-        calib_used=rotate_scale_calibration(frame.calib_used, angle, scale),
+        calib=None if frame.calib is None else rotate_scale_calibration(frame.calib, angle, scale),
+        calib_used=None
+        if frame.calib_used is None
+        else rotate_scale_calibration(frame.calib_used, angle, scale),
     )
 
 

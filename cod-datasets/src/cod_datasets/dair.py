@@ -20,6 +20,15 @@ Motorcyclist, Tricyclist → Cyclist; Pedestrian); ``class_merge=False`` keeps a
 The source types are kept in ``frame.meta["source_types"]``. ``truncated_state`` (0 none, 1/2
 truncated) becomes truncation 0.0 / 1.0, which KITTI's difficulty levels treat exactly as the
 converter's raw 0/1/2 column; ``occluded_state`` 0/1/2 is the KITTI occlusion level.
+
+2D boxes are the annotators' ``2d_box`` of the label file (DAIR ships the camera annotation's
+2D box in both label files). An object without one gets its projected 3D box when the frame has
+a calibration and a known image size. Otherwise its 2D box is unknown: the row of ``boxes2d``
+is ``(0, 0, 0, 0)`` and ``frame.meta["boxes2d_known"][i]`` is False (True for every other row).
+
+A LiDAR-only frame (``lidar_only=True``) of a dataset that ships no calibration files gets
+``calib=None``: points and LiDAR-frame boxes need none, nothing can be projected, and ``alpha``
+keeps the label file's value instead of being recomputed from the box.
 """
 
 from __future__ import annotations
@@ -129,16 +138,6 @@ def parse_dair_label(path: Path) -> list[dict[str, Any]]:
     return out
 
 
-def placeholder_calibration() -> Calibration:
-    """Identity calibration for a LiDAR-only frame without calibration files (never project with it)."""
-    return Calibration(
-        P2=np.concatenate([np.eye(3), np.zeros((3, 1))], axis=1),
-        R0_rect=np.eye(3),
-        Tr_velo_to_cam=np.concatenate([np.eye(3), np.zeros((3, 1))], axis=1),
-        source="none: LiDAR-only frame without calibration files",
-    )
-
-
 class DairV2XIDataset(FrameSequence):
     """DAIR-V2X-I frames of one split, read on access.
 
@@ -147,8 +146,8 @@ class DairV2XIDataset(FrameSequence):
         split: a name in ``split_data.json`` / ``ImageSets``, or ``all``; without split lists
             every frame belongs to every split.
         class_merge: merge types as the official converter does (default) or keep all ten.
-        lidar_only: do not read images; frames without calibration files get an identity
-            placeholder calibration (``frame.meta["calibration_missing"]`` is True).
+        lidar_only: do not read images; a frame without calibration files (neither the
+            intrinsic nor the extrinsic one) gets ``calib=None``.
         use_true_calibration: read ``calib/virtuallidar_to_camera_true`` when present (the
             synthetic generator writes the exact extrinsic there).
         drop_invalid_points: drop NaN points of organized PCDs instead of raising.
@@ -271,21 +270,12 @@ class DairV2XIDataset(FrameSequence):
             "split": self.split,
             "pcd": pcd_info,
             "paths": {k: str(v) for k, v in paths.items()},
-            "calibration_missing": False,
         }
-        if paths["intrinsic"].is_file() or paths["extrinsic"].is_file() or not self.lidar_only:
-            calib = Calibration.from_dair_json(
-                intrinsic_path=paths["intrinsic"],
-                extrinsic_path=paths["extrinsic"],
-                image_size=size,
-            )
-        else:
-            calib = placeholder_calibration()
-            meta["calibration_missing"] = True
+        calib = self._calibration(paths, size)
         annotations = None
         if paths["label"].is_file() or self.split != "test":
-            annotations, meta["source_types"] = self._annotations(
-                paths["label"], calib, size, meta["calibration_missing"]
+            annotations, meta["source_types"], meta["boxes2d_known"] = self._annotations(
+                paths["label"], calib, size
             )
         return Frame(
             frame_id=frame_id,
@@ -296,24 +286,44 @@ class DairV2XIDataset(FrameSequence):
             meta=meta,
         )
 
+    def _calibration(
+        self, paths: dict[str, Path], size: tuple[int, int] | None
+    ) -> Calibration | None:
+        """The frame's calibration; None for a LiDAR-only frame without calibration files.
+
+        Raises:
+            CodInputError: a calibration file is missing while the other exists, or the frame
+                is read with its image (a camera frame cannot do without a calibration).
+        """
+        if (
+            self.lidar_only
+            and not paths["intrinsic"].is_file()
+            and not paths["extrinsic"].is_file()
+        ):
+            return None
+        return Calibration.from_dair_json(
+            intrinsic_path=paths["intrinsic"], extrinsic_path=paths["extrinsic"], image_size=size
+        )
+
     def load_annotations(self, frame_id: str) -> Annotations | None:
         paths = self.paths(frame_id)
         if not paths["label"].is_file() and self.split == "test":
             return None
+        size = image_size_from_header(paths["image"]) if paths["image"].is_file() else None
         has_calib = paths["intrinsic"].is_file() and paths["extrinsic"].is_file()
         calib = (
             Calibration.from_dair_json(
                 intrinsic_path=paths["intrinsic"], extrinsic_path=paths["extrinsic"]
             )
             if has_calib
-            else placeholder_calibration()
+            else None
         )
-        size = image_size_from_header(paths["image"]) if paths["image"].is_file() else None
-        return self._annotations(paths["label"], calib, size, not has_calib)[0]
+        return self._annotations(paths["label"], calib, size)[0]
 
     def _annotations(
-        self, path: Path, calib: Calibration, size, no_calib: bool
-    ) -> tuple[Annotations, list[str]]:
+        self, path: Path, calib: Calibration | None, size: tuple[int, int] | None
+    ) -> tuple[Annotations, list[str], list[bool]]:
+        """Annotations, the source types and, per object, whether its 2D box is known."""
         objects = parse_dair_label(path)
         source = [o["type"] for o in objects]
         names = [CLASS_MERGE.get(t, t) if self.class_merge else t for t in source]
@@ -321,14 +331,15 @@ class DairV2XIDataset(FrameSequence):
             [[*o["center"], *o["lwh"], o["yaw"]] for o in objects], np.float64
         ).reshape(-1, 7)
         boxes2d = np.array([o["box2d"] or [0, 0, 0, 0] for o in objects], np.float32).reshape(-1, 4)
-        missing2d = np.array([o["box2d"] is None for o in objects], bool)
+        known2d = np.array([o["box2d"] is not None for o in objects], bool)
         alpha = np.array([o["alpha"] for o in objects], np.float32)
-        if not no_calib and len(objects):
+        if calib is not None and len(objects):
             location, _, ry = lidar_to_camera_boxes(boxes, calib)
             alpha = np.asarray(observation_angle(location, ry), np.float32)
-            if missing2d.any() and size is not None:
-                projected, _ = boxes3d_to_boxes2d(boxes[missing2d], calib, size)
-                boxes2d[missing2d] = projected
+            if not known2d.all() and size is not None:
+                projected, _ = boxes3d_to_boxes2d(boxes[~known2d], calib, size)
+                boxes2d[~known2d] = projected
+                known2d[:] = True
         annotations = Annotations(
             boxes3d=boxes.astype(np.float32),
             boxes2d=boxes2d,
@@ -340,7 +351,7 @@ class DairV2XIDataset(FrameSequence):
             dontcare_boxes2d=np.zeros((0, 4), np.float32),
             class_names=self.class_names,
         )
-        return annotations, source
+        return annotations, source, known2d.tolist()
 
 
 def build_dair(

@@ -81,7 +81,8 @@ class FrameSequence(Sequence[Frame]):
 
     def prepare(self, frame: Frame) -> Frame:
         """Apply calibration noise, the FOV crop and augmentation to a loaded frame."""
-        if self.calibration_noise is not None and not self.calibration_noise.is_zero:
+        noisy = self.calibration_noise is not None and not self.calibration_noise.is_zero
+        if noisy and frame.calib is not None:  # a frame without calibration has none to perturb
             frame = replace(
                 frame, calib_used=self.calibration_noise.apply(frame.calib, frame.frame_id)
             )
