@@ -54,24 +54,12 @@ def _clear_ious(root):
 
 
 def test_projected_boxes_lie_on_the_rendered_pixels(synthetic_kitti):
+    """The issue's bar: IoU(projected 3D box, label 2D box) ≥ 0.9 on average, ≥ 0.75 each."""
     ious, names = _clear_ious(synthetic_kitti)
-    vehicles = np.isin(names, ["Car", "Van"])
-    assert vehicles.sum() >= 5 and len(ious) >= 8
-    # Vehicles meet the issue's bar (mean ≥ 0.9, each ≥ 0.75). People are narrower than their
-    # boxes: all classes together reach ≈ 0.8 (the real KITTI pedestrian gives 0.81); the issue's
-    # all-class bar is the strict xfail below.
-    assert ious[vehicles].mean() >= 0.9 and ious[vehicles].min() >= 0.75, ious[vehicles]
-    assert ious.mean() >= 0.8 and ious.min() >= 0.65, (names, ious)
-
-
-@pytest.mark.xfail(
-    strict=True,
-    reason="pedestrians and cyclists reach IoU ≈ 0.80 on average (min ≈ 0.70), "
-    "so the all-class mean stays ≈ 0.87 < 0.9",
-)
-def test_projected_boxes_meet_the_issue_bar_for_every_class(synthetic_kitti):
-    ious, _ = _clear_ious(synthetic_kitti)
-    assert ious.mean() >= 0.9 and ious.min() >= 0.75
+    people = np.isin(names, ["Pedestrian", "Cyclist"])
+    assert people.sum() >= 3 and (~people).sum() >= 5, names
+    assert ious.mean() >= 0.9, (names, ious)
+    assert ious.min() >= 0.75, (names, ious)
 
 
 def test_visible_objects_within_40m_have_points(synthetic_kitti):

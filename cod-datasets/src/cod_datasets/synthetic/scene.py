@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cod_datasets.synthetic.layout import RoadFrame, RoadLayout, add_background, sample_layout
-from cod_datasets.synthetic.objects import PART_BUILDERS, SceneObject, fit_label
+from cod_datasets.synthetic.objects import SceneObject, build_parts, fit_label, margin
 from cod_datasets.synthetic.placement import PlacementCounts, footprint, place_objects
 from cod_datasets.synthetic.primitives import FrozenPrimitives, PrimitiveSet, rotation_z
 from cod_datasets.synthetic.rigs import SensorRig
@@ -148,7 +148,7 @@ def build_scene(rng: np.random.Generator, rig: SensorRig, options: SceneOptions)
     )
     objects: list[SceneObject] = []
     for p in placements:
-        parts, size = fit_label(PART_BUILDERS[p.name](p.size, rng))
+        parts, size = fit_label(build_parts(p.name, p.size, rng), margin(p.name))
         centre = frame.to_rig(np.asarray(p.s), np.asarray(p.d), p.z_bottom + size[2] / 2)
         yaw = float(np.arctan2(np.sin(p.yaw + frame.psi), np.cos(p.yaw + frame.psi)))
         box = np.array([*centre, *size, yaw])
