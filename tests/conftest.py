@@ -24,7 +24,9 @@ def shared_dir() -> Path:
     """
     found = _shared_dir()
     if found is None:
-        pytest.skip(f"shared data folder not found at {REPO_ROOT.parent / 'shared'} (set COD_SHARED_DIR)")
+        pytest.skip(
+            f"shared data folder not found at {REPO_ROOT.parent / 'shared'} (set COD_SHARED_DIR)"
+        )
     return found
 
 

@@ -86,4 +86,6 @@ def test_lidar_only_frame_without_calibration() -> None:
     batch = collate([frame], image_size=(192, 640))
     assert batch.images is None and batch.calib == [None]
     with pytest.raises(ValueError, match="needs a calibration"):
-        Frame(frame_id="7", points=np.zeros((3, 4)), image=np.zeros((4, 4, 3), np.uint8), calib=None)
+        Frame(
+            frame_id="7", points=np.zeros((3, 4)), image=np.zeros((4, 4, 3), np.uint8), calib=None
+        )

@@ -50,7 +50,9 @@ class Frame:
                 )
             self.image = image
             if self.calib is None:
-                raise ValueError(f"frame {self.frame_id}: a frame with an image needs a calibration")
+                raise ValueError(
+                    f"frame {self.frame_id}: a frame with an image needs a calibration"
+                )
             if self.calib.image_size is None:
                 self.calib = self.calib.with_image_size(image.shape[:2])
         if self.calib_used is None:
