@@ -1,10 +1,13 @@
 """Which rays can hit a primitive: conservative windows of the LiDAR and camera ray grids.
 
-A window is a pair of slices ``(rows, cols)`` into the ray grid. Bounds are conservative (every
-ray that can hit the primitive's bounding box lies inside), so culling never changes a render.
+A window is a rectangle ``rows r0:r1 × cols c0:c1`` of a ray grid. Bounds are conservative
+(every ray that can hit the primitive's bounding box lies inside), so culling never changes a
+render. Both functions work on all primitives at once and return a :class:`Windows` table.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -14,14 +17,60 @@ from cod_datasets.synthetic.rigs import SensorRig
 Window = tuple[slice, slice]
 
 
-def lidar_windows(corners: np.ndarray, rig: SensorRig) -> list[list[Window]]:
-    """Windows of the LiDAR grid (beams × azimuth columns) for each primitive.
+@dataclass(frozen=True, kw_only=True)
+class Windows:
+    """``n`` windows: ``prim (n,)`` the primitive each belongs to (ascending), and their bounds
+    ``r0, r1, c0, c1 (n,)`` (half-open, non-empty). A primitive may have several (the LiDAR's
+    azimuth seam) or none (culled)."""
+
+    prim: np.ndarray
+    r0: np.ndarray
+    r1: np.ndarray
+    c0: np.ndarray
+    c1: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.prim.shape[0])
+
+    @property
+    def area(self) -> np.ndarray:
+        return (self.r1 - self.r0) * (self.c1 - self.c0)
+
+    def window(self, i: int) -> Window:
+        """Window ``i`` as a pair of slices."""
+        return (
+            slice(int(self.r0[i]), int(self.r1[i])),
+            slice(int(self.c0[i]), int(self.c1[i])),
+        )
+
+    def select(self, mask: np.ndarray) -> Windows:
+        return Windows(
+            prim=self.prim[mask],
+            r0=self.r0[mask],
+            r1=self.r1[mask],
+            c0=self.c0[mask],
+            c1=self.c1[mask],
+        )
+
+
+def _table(prim, r0, r1, c0, c1) -> Windows:
+    prim, r0, r1, c0, c1 = (np.asarray(a, np.int64).reshape(-1) for a in (prim, r0, r1, c0, c1))
+    keep = (r1 > r0) & (c1 > c0)
+    order = np.argsort(prim[keep], kind="stable")
+    return Windows(
+        prim=prim[keep][order],
+        r0=r0[keep][order],
+        r1=r1[keep][order],
+        c0=c0[keep][order],
+        c1=c1[keep][order],
+    )
+
+
+def lidar_windows(corners: np.ndarray, rig: SensorRig) -> Windows:
+    """Windows of the LiDAR grid (beams × azimuth columns) of every primitive.
 
     Args:
         corners: (P, 8, 3) bounding-box corners in the rig frame.
-
-    Returns:
-        P lists of windows (a primitive straddling the ±π azimuth seam gets two).
     """
     rel = corners - rig.lidar_origin[None, None, :]
     centre = rel.mean(axis=1)
@@ -42,28 +91,26 @@ def lidar_windows(corners: np.ndarray, rig: SensorRig) -> list[list[Window]]:
     elev, azim = rig.elevations, rig.azimuths
     d_el = np.abs(np.diff(elev)).max() if len(elev) > 1 else 0.01
     d_az = np.abs(np.diff(azim)).max() if len(azim) > 1 else 0.01
-    out: list[list[Window]] = []
-    for k in range(len(corners)):
-        rows = np.flatnonzero((elev >= el_lo[k] - d_el) & (elev <= el_hi[k] + d_el))
-        if rows.size == 0:
-            out.append([])
-            continue
-        row_slice = slice(int(rows[0]), int(rows[-1]) + 1)
-        if surrounds[k]:
-            out.append([(row_slice, slice(0, len(azim)))])
-            continue
-        windows = []
-        for shift in (-2 * np.pi, 0.0, 2 * np.pi):
-            a0 = np.searchsorted(azim, lo[k] + shift - d_az, side="left")
-            a1 = np.searchsorted(azim, hi[k] + shift + d_az, side="right")
-            if a1 > a0:
-                windows.append((row_slice, slice(int(a0), int(a1))))
-        out.append(windows)
-    return out
+    # Beams are sorted by descending elevation: the rows are one contiguous run.
+    neg = -elev
+    r0 = np.searchsorted(neg, -(el_hi + d_el), side="left")
+    r1 = np.searchsorted(neg, -(el_lo - d_el), side="right")
+    k = np.arange(len(corners))
+    prims, rows0, rows1, cols0, cols1 = [k[surrounds]], [r0[surrounds]], [r1[surrounds]], [], []
+    cols0.append(np.zeros(int(surrounds.sum()), np.int64))
+    cols1.append(np.full(int(surrounds.sum()), len(azim), np.int64))
+    part = ~surrounds
+    for shift in (-2 * np.pi, 0.0, 2 * np.pi):
+        prims.append(k[part])
+        rows0.append(r0[part])
+        rows1.append(r1[part])
+        cols0.append(np.searchsorted(azim, lo[part] + shift - d_az, side="left"))
+        cols1.append(np.searchsorted(azim, hi[part] + shift + d_az, side="right"))
+    return _table(*(np.concatenate(a) for a in (prims, rows0, rows1, cols0, cols1)))
 
 
-def camera_windows(corners: np.ndarray, rig: SensorRig) -> list[Window | None]:
-    """Window of the image (rows × columns) each primitive can cover, or None when unseen.
+def camera_windows(corners: np.ndarray, rig: SensorRig) -> Windows:
+    """Window of the image (rows × columns) each primitive can cover (at most one each).
 
     The bounding box is cut by the near plane before projection, so boxes reaching behind the
     camera are bounded correctly.
@@ -88,14 +135,10 @@ def camera_windows(corners: np.ndarray, rig: SensorRig) -> list[Window | None]:
     u1 = np.where(keep, uv[..., 0], -big).max(axis=1)
     v1 = np.where(keep, uv[..., 1], -big).max(axis=1)
     h, w = rig.image_size
-    out: list[Window | None] = []
-    for k in range(len(corners)):
-        if not keep[k].any():
-            out.append(None)
-            continue
-        c0 = min(max(int(np.floor(u0[k])) - 1, 0), w)
-        c1 = min(max(int(np.ceil(u1[k])) + 2, 0), w)
-        r0 = min(max(int(np.floor(v0[k])) - 1, 0), h)
-        r1 = min(max(int(np.ceil(v1[k])) + 2, 0), h)
-        out.append((slice(r0, r1), slice(c0, c1)) if c1 > c0 and r1 > r0 else None)
-    return out
+    seen = keep.any(axis=1)
+    c0 = np.clip(np.floor(np.clip(u0, -big, big)) - 1, 0, w)
+    c1 = np.clip(np.ceil(np.clip(u1, -big, big)) + 2, 0, w)
+    r0 = np.clip(np.floor(np.clip(v0, -big, big)) - 1, 0, h)
+    r1 = np.clip(np.ceil(np.clip(v1, -big, big)) + 2, 0, h)
+    k = np.flatnonzero(seen)
+    return _table(k, r0[k], r1[k], c0[k], c1[k])

@@ -28,16 +28,22 @@ class RoadFrame:
     offset: np.ndarray
     ground_z: float
 
+    @property
+    def rotation(self) -> np.ndarray:
+        """(3, 3) rotation of the street's axes in the rig frame (the one its boxes carry)."""
+        return rotation_z(self.psi)
+
     def to_rig(self, s: np.ndarray, d: np.ndarray, z: np.ndarray | float = 0.0) -> np.ndarray:
-        c, si = np.cos(self.psi), np.sin(self.psi)
-        x = c * s - si * d + self.offset[0]
-        y = si * s + c * d + self.offset[1]
+        c, si = float(np.cos(self.psi)), float(np.sin(self.psi))
+        x = c * s - si * d + float(self.offset[0])
+        y = si * s + c * d + float(self.offset[1])
         return np.stack(np.broadcast_arrays(x, y, np.asarray(z) + self.ground_z), axis=-1)
 
     def to_road(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        c, si = np.cos(self.psi), np.sin(self.psi)
-        dx, dy = x - self.offset[0], y - self.offset[1]
-        return c * dx + si * dy, -si * dx + c * dy
+        """Road coordinates of rig-frame points (float32 in, float32 out)."""
+        c, si = float(np.cos(self.psi)), float(np.sin(self.psi))
+        dx, dy = x - float(self.offset[0]), y - float(self.offset[1])
+        return c * dx + si * dy, c * dy - si * dx
 
 
 @dataclass(kw_only=True)

@@ -13,15 +13,10 @@ import numpy as np
 
 from cod_datasets.synthetic.culling import lidar_windows
 from cod_datasets.synthetic.primitives import Material
-from cod_datasets.synthetic.raycast import (
-    GROUND,
-    HitBuffer,
-    cast_ground,
-    cast_primitive,
-    surface_grid,
-)
+from cod_datasets.synthetic.raycast import GROUND, HitBuffer, StreetAxes, cast_windows
 from cod_datasets.synthetic.rigs import SensorRig
 from cod_datasets.synthetic.scene import Scene
+from cod_datasets.synthetic.surface import primitive_surfaces
 
 #: LiDAR reflectivity of ground materials.
 GROUND_REFLECTIVITY = {
@@ -44,20 +39,24 @@ class LidarScan:
 
 def simulate_lidar(scene: Scene, rig: SensorRig, rng: np.random.Generator) -> LidarScan:
     """Ray-cast one sweep of ``rig``'s LiDAR through ``scene``."""
-    dirs = rig.lidar_dirs
-    origin = rig.lidar_origin.astype(np.float32)
-    buf = HitBuffer.empty(dirs.shape[:2])
-    cast_ground(buf, origin, dirs, rig.ground_z)
+    grid = rig.lidar_rays
+    origin = grid.origin
+    buf = HitBuffer.with_ground(grid)
     prims = scene.prims
-    windows = lidar_windows(prims.bounding_corners(), rig)
-    for k, wins in enumerate(windows):
-        for rows, cols in wins:
-            cast_primitive(buf, origin, dirs, prims, k, rows, cols)
-    hits = surface_grid(buf, origin, dirs, prims, windows)
-    keep = np.flatnonzero(hits.hit & (hits.t <= rig.max_range))
+    street = StreetAxes(grid, scene.frame.rotation)
+    cast_windows(buf, grid, prims, lidar_windows(prims.bounding_corners(), rig), street)
+    surfaces = primitive_surfaces(buf, grid, prims, parts=False)
+    n_rays = buf.t.size
+    normal = np.zeros((n_rays, 3), np.float32)
+    normal[:, 2] = 1.0
+    face = np.zeros(n_rays, np.int8)
+    normal[surfaces.at], face[surfaces.at] = surfaces.normals(prims)
+    t_all = buf.t.reshape(-1)
+    keep = np.flatnonzero(t_all <= rig.max_range)
     n = keep.size
-    t, prim, point, normal = hits.t[keep], hits.prim[keep], hits.point[keep], hits.normal[keep]
-    d = dirs.reshape(-1, 3)[keep]
+    t, prim, normal = t_all[keep], buf.prim.reshape(-1)[keep], normal[keep]
+    d = grid.flat_dirs[keep]
+    point = origin[None, :] + t[:, None] * d
     refl = np.empty(n, np.float32)
     obj = prim >= 0
     refl[obj] = prims.reflectivity[prim[obj]]
@@ -75,7 +74,7 @@ def simulate_lidar(scene: Scene, rig: SensorRig, rng: np.random.Generator) -> Li
     # Dropout: base rate, far and dark surfaces, grazing incidence, glass.
     p_drop = 0.02 + 0.5 * np.clip(t / rig.max_range, 0, 1) ** 3 * (1.2 - refl)
     p_drop += 0.6 * np.clip(0.12 - cos_inc, 0, None) / 0.12
-    glass = (material == Material.CAR_GLASS) & (hits.face[keep] != 2)  # windows, not the roof
+    glass = (material == Material.CAR_GLASS) & (face[keep] != 2)  # windows, not the roof
     p_drop[glass] = 0.75
     survive = rng.random(n) >= np.clip(p_drop, 0, 1)
     t_noisy = t + rng.normal(0.0, RANGE_NOISE, n).astype(np.float32)

@@ -13,6 +13,7 @@ from functools import cached_property
 import numpy as np
 
 from cod_core.geometry import Calibration
+from cod_datasets.synthetic.raycast import RayGrid, ray_grid
 
 # The calibration of KITTI's 2011_09_26 drives (the most common one in the object benchmark).
 _KITTI_P2 = [
@@ -112,11 +113,22 @@ class SensorRig:
 
     @cached_property
     def vignette(self) -> np.ndarray:
-        """(H, W, 1) float32 lens fall-off, 1 at the image centre."""
+        """(H, W, 3) float32 lens fall-off, 1 at the image centre (same in every channel)."""
         h, w = self.image_size
         yy, xx = np.ogrid[:h, :w]
         r2 = ((xx - w / 2) / (w / 2)) ** 2 + ((yy - h / 2) / (w / 2)) ** 2
-        return (1.0 - 0.18 * r2)[..., None].astype(np.float32)
+        fall_off = (1.0 - 0.18 * r2).astype(np.float32)
+        return np.ascontiguousarray(np.repeat(fall_off[..., None], 3, axis=2))
+
+    @cached_property
+    def camera_rays(self) -> RayGrid:
+        """The camera's pixel rays (:attr:`pixel_dirs` from :attr:`camera_origin`)."""
+        return ray_grid(self.camera_origin, self.pixel_dirs, self.ground_z)
+
+    @cached_property
+    def lidar_rays(self) -> RayGrid:
+        """The LiDAR's beam × azimuth rays (:attr:`lidar_dirs` from :attr:`lidar_origin`)."""
+        return ray_grid(self.lidar_origin, self.lidar_dirs, self.ground_z)
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rig-frame points (..., 3) → ``(uv (..., 2), depth (...))`` through the true calibration."""

@@ -3,7 +3,7 @@
 Textures are functions of the hit point, the primitive-local point and the face, with value noise
 from a per-frame seed: asphalt grain and patches, lane paint, paving tiles, grass, facades with
 windows, glass with pillars, head- and tail-lights, number plates, hair. The ground is textured on
-its own pixels; every primitive on the pixels it won (no gathers over the whole image).
+its own pixels; every primitive on the pixels it won (no passes over the whole image).
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import cv2
 import numpy as np
 
 from cod_datasets.synthetic.primitives import Material
-from cod_datasets.synthetic.raycast import GROUND, PrimitiveHits, SurfaceGrid
 from cod_datasets.synthetic.scene import Scene
+from cod_datasets.synthetic.surface import SurfacePart
 
 _NOISE_SIZE = 256
 
@@ -32,49 +32,60 @@ class NoiseBank:
     @staticmethod
     def _make(rng: np.random.Generator, cells: int) -> np.ndarray:
         grid = rng.standard_normal((cells, cells)).astype(np.float32)
-        tiled = np.tile(grid, (3, 3))
-        big = cv2.resize(tiled, (3 * _NOISE_SIZE, 3 * _NOISE_SIZE), interpolation=cv2.INTER_CUBIC)
-        out = big[_NOISE_SIZE : 2 * _NOISE_SIZE, _NOISE_SIZE : 2 * _NOISE_SIZE]
+        # Cubic upsampling of the grid wrapped by two cells (what the cubic kernel reaches), so
+        # the table tiles seamlessly.
+        factor = _NOISE_SIZE // cells
+        side = (cells + 4) * factor
+        big = cv2.resize(np.pad(grid, 2, mode="wrap"), (side, side), interpolation=cv2.INTER_CUBIC)
+        out = big[2 * factor : 2 * factor + _NOISE_SIZE, 2 * factor : 2 * factor + _NOISE_SIZE]
         return ((out - out.mean()) / (out.std() + 1e-6)).astype(np.float32)
 
     @staticmethod
     def sample(table: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        iu = u.astype(np.int32) & (_NOISE_SIZE - 1)
-        iv = v.astype(np.int32) & (_NOISE_SIZE - 1)
-        return table[iv, iu]
+        """``table`` at integer texel ``(v, u)``, tiled (values are truncated toward zero)."""
+        return np.take(table.reshape(-1), texel_index(u, v))
+
+
+def texel_index(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Flat index of texel ``(v, u)`` in a tiled 256 × 256 table (coordinates truncated)."""
+    iu = u.astype(np.int32)
+    iu &= _NOISE_SIZE - 1
+    iv = v.astype(np.int32)
+    iv &= _NOISE_SIZE - 1
+    iv <<= 8
+    iv |= iu
+    return iv
 
 
 def _frac(x: np.ndarray) -> np.ndarray:
     return x - np.floor(x)
 
 
-def ground_albedo(grid: SurfaceGrid, scene: Scene, noise: NoiseBank, out: np.ndarray) -> None:
-    """Write the albedo of the ground pixels (road, lines, verges) into ``out (R*C, 3)``."""
-    rows = np.flatnonzero(grid.prim == GROUND)
-    if rows.size == 0:
-        return
-    s, d = scene.frame.to_road(grid.point[rows, 0], grid.point[rows, 1])
+def ground_albedo(
+    scene: Scene, noise: NoiseBank, x: np.ndarray, y: np.ndarray, t: np.ndarray
+) -> np.ndarray:
+    """(n, 3) albedo of ground points ``(x, y)`` (rig frame) seen at ray parameter ``t``:
+    asphalt with grain and patches, lane paint, paving tiles, grass."""
+    s, d = scene.frame.to_road(x, y)
     material = scene.layout.ground_material(s, d)
-    near = np.clip(1.0 - grid.t[rows] / 30.0, 0.0, 1.0)
+    near = np.clip(np.float32(1.0) - t / np.float32(30.0), 0.0, 1.0)
     fine = noise.sample(noise.fine, s * 30.0, d * 30.0) * near
     medium = noise.sample(noise.medium, s * 5.0, d * 5.0)
     coarse = noise.sample(noise.coarse, s * 0.8, d * 0.8)
     grey = 0.3 + 0.03 * fine + 0.02 * medium - 0.045 * (coarse > 1.0)
     colour = grey[:, None] * np.array([1.0, 1.0, 1.03], np.float32)
-    line = material == Material.MARKING
+    line = np.flatnonzero(material == Material.MARKING)
     colour[line] = (0.8 + 0.04 * fine[line] - 0.1 * (medium[line] > 1.2))[:, None]
-    grass = material == Material.GRASS
+    grass = np.flatnonzero(material == Material.GRASS)
     colour[grass] = (1.0 + 0.2 * fine[grass] + 0.18 * medium[grass])[:, None] * np.array(
         [0.27, 0.35, 0.14], np.float32
     )
-    paved = material == Material.PAVEMENT
-    tile = (np.minimum(_frac(s[paved] / 0.4), _frac(d[paved] / 0.4)) < 0.06) & (
-        grid.t[rows][paved] < 35
-    )
+    paved = np.flatnonzero(material == Material.PAVEMENT)
+    tile = (np.minimum(_frac(s[paved] / 0.4), _frac(d[paved] / 0.4)) < 0.06) & (t[paved] < 35)
     colour[paved] = (0.58 * (1.0 + 0.05 * fine[paved]) - 0.1 * tile)[:, None] * np.array(
         [1.0, 0.98, 0.95], np.float32
     )
-    out[rows] = colour
+    return colour
 
 
 class PrimitiveShader:
@@ -96,7 +107,7 @@ class PrimitiveShader:
         rng = np.random.default_rng([scene.texture_seed, 7])
         self.params = rng.random((len(scene.prims), 4)).astype(np.float32)
 
-    def __call__(self, hits: PrimitiveHits) -> tuple[np.ndarray, float | np.ndarray]:
+    def __call__(self, hits: SurfacePart) -> tuple[np.ndarray, float | np.ndarray]:
         prims = self.scene.prims
         k = hits.index
         material = int(prims.material[k])

@@ -26,11 +26,18 @@ from cod_datasets.synthetic.scene import SceneOptions, build_scene
 
 GENERATOR_VERSION = "1"
 FORMATS = ("kitti", "dair-v2x-i")
+#: Fast PNG encoding: zlib level 1, Huffman coding only, the "sub" filter on every row (the
+#: sensor noise leaves little for slower settings to find: about 5 % larger files, 2x faster).
 _PNG = [
     cv2.IMWRITE_PNG_COMPRESSION,
     1,
     cv2.IMWRITE_PNG_STRATEGY,
     cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY,
+    *(
+        (cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB)
+        if hasattr(cv2, "IMWRITE_PNG_FILTER")
+        else ()
+    ),
 ]
 
 
