@@ -279,6 +279,19 @@ def center_detector_output(
     return Detector3DOutput(losses=losses, detections=detections)
 
 
+def set_batch_norm_momentum(module: nn.Module, momentum: float | None) -> None:
+    """Give every BatchNorm layer of ``module`` this running-statistics momentum (None: keep).
+
+    The published plans use 0.01 in the backbones (tuned for 80-epoch schedules); a short CPU
+    schedule needs a faster one, or the eval-mode statistics lag the weights.
+    """
+    if momentum is None:
+        return
+    for m in module.modules():
+        if isinstance(m, nn.modules.batchnorm._BatchNorm):
+            m.momentum = float(momentum)
+
+
 def merge_preset(preset: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
     """``preset`` with ``overrides`` applied; nested tables (``head``, ``decode``) merge by key."""
     merged: dict[str, Any] = {

@@ -26,6 +26,7 @@ from cod_detectors.models.center_head import (
     CenterHead,
     center_detector_output,
     merge_preset,
+    set_batch_norm_momentum,
 )
 from cod_detectors.models.height_compression import HeightCompression
 from cod_detectors.models.vfe import MeanVFE
@@ -53,6 +54,8 @@ class CenterPoint(nn.Module):
         head: :class:`CenterHead` options (``shared_channels``, ``num_conv``, loss weights,
             ``gaussian_overlap``, ``min_radius``, ``max_objects``).
         decode: :class:`CenterDecodeConfig` options.
+        bn_momentum: if given, the running-statistics momentum of every BatchNorm layer
+            (the published plan keeps its own: 0.01 in the backbones, 0.1 in the head).
     """
 
     def __init__(
@@ -74,6 +77,7 @@ class CenterPoint(nn.Module):
         feature_map_stride: int,
         head: Mapping[str, Any],
         decode: Mapping[str, Any],
+        bn_momentum: float | None = None,
     ) -> None:
         super().__init__()
         self.class_names = tuple(class_names)
@@ -121,6 +125,7 @@ class CenterPoint(nn.Module):
             decode=CenterDecodeConfig(**decode),
             **head,
         )
+        set_batch_norm_momentum(self, bn_momentum)
 
     def bev_features(self, points: Sequence[torch.Tensor]) -> tuple[torch.Tensor, list[bool]]:
         """B clouds ``(N_i, 4)`` → BEV features ``(B, C, H, W)`` and, per sample, whether any

@@ -26,6 +26,7 @@ from cod_detectors.models.center_head import (
     CenterHead,
     center_detector_output,
     merge_preset,
+    set_batch_norm_momentum,
 )
 from cod_detectors.models.dynamic_pillar_encoder import DynamicPillarEncoder
 from cod_detectors.models.sparse_backbone2d import PillarSparseBackbone2d, dense_conv_block
@@ -91,6 +92,8 @@ class PillarNet(nn.Module):
         neck_layer_nums / neck_num_filters / neck_upsample_filters: :class:`PillarNetNeck`.
         head / decode: :class:`CenterHead` and :class:`CenterDecodeConfig` options; the head
             runs at stride 8.
+        bn_momentum: if given, the running-statistics momentum of every BatchNorm layer
+            (the published plan keeps its own: 0.01 in the backbones, 0.1 in the head).
     """
 
     feature_map_stride = 8
@@ -109,6 +112,7 @@ class PillarNet(nn.Module):
         neck_upsample_filters: Sequence[int],
         head: Mapping[str, Any],
         decode: Mapping[str, Any],
+        bn_momentum: float | None = None,
     ) -> None:
         super().__init__()
         self.class_names = tuple(class_names)
@@ -142,6 +146,7 @@ class PillarNet(nn.Module):
             decode=CenterDecodeConfig(**decode),
             **head,
         )
+        set_batch_norm_momentum(self, bn_momentum)
 
     def bev_features(self, points: Sequence[torch.Tensor]) -> tuple[torch.Tensor, list[bool]]:
         """B clouds ``(N_i, 4)`` → BEV features ``(B, C, H / 8, W / 8)`` and, per sample,
