@@ -13,6 +13,15 @@ from cod_core.testing import toy_frames
 from cod_detectors.models.second import SECOND, detector_spec
 
 
+@pytest.fixture(autouse=True)
+def one_thread():
+    """One intra-op thread: on the shared 2-core machine two threads make sparse conv 20x slower."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 def count(model: torch.nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
 
@@ -144,7 +153,6 @@ def test_tiny_overfits_eight_frames(source: str) -> None:
     # R40 AP cannot exceed 100 (n - 1) / 40: the 8 synthetic frames hold fewer than 37, and
     # there the bar is 90 % of that ceiling (every moderate car found at precision ~1).
     ceiling = min(100.0, 100.0 * (moderate_cars(frames) - 1) / 40.0)
-    torch.set_num_threads(2)
     torch.manual_seed(0)
     model = detector_spec().create("tiny", class_names=("Car",))
     start = time.perf_counter()
