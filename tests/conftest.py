@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -40,3 +42,19 @@ def kitti_samples(shared_dir: Path) -> Path:
 def dair_samples(shared_dir: Path) -> Path:
     """``shared/data/dair_v2x_i_samples/infrastructure-side`` — one real DAIR-V2X frame."""
     return shared_dir / "data" / "dair_v2x_i_samples" / "infrastructure-side"
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _one_torch_thread() -> Iterator[None]:
+    """Tests run torch on one intra-op thread: on a 2-core CI machine more threads only contend
+    (the sparse convolution's scatter-add ran up to 20x slower with two). No-op without torch
+    (the cod-eval-only environment)."""
+    if importlib.util.find_spec("torch") is None:
+        yield
+        return
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
