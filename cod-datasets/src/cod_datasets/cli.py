@@ -65,14 +65,30 @@ def data() -> None:
 @click.option("--frames", type=click.IntRange(min=1), required=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--split", "split_text", help="frames per split in id order, e.g. train=80,val=20")
-def synth_command(fmt: str, out_dir: Path, frames: int, seed: int, split_text: str | None) -> None:
+@click.option(
+    "--png-level",
+    type=click.IntRange(0, 9),
+    default=0,
+    show_default=True,
+    help="zlib level of the KITTI PNGs: 0 stores them (1.4 MB, fastest), 1 about 0.8 MB",
+)
+def synth_command(
+    fmt: str, out_dir: Path, frames: int, seed: int, split_text: str | None, png_level: int
+) -> None:
     """Write a synthetic dataset in the real KITTI or DAIR-V2X-I file formats."""
     from cod_datasets.synthetic import write_synthetic_dataset
 
     split = _parse_split(split_text)
     start = time.perf_counter()
     try:
-        write_synthetic_dataset(out_dir=out_dir, format=fmt, frames=frames, seed=seed, split=split)
+        write_synthetic_dataset(
+            out_dir=out_dir,
+            format=fmt,
+            frames=frames,
+            seed=seed,
+            split=split,
+            png_level=png_level,
+        )
     except ValueError as exc:
         raise click.ClickException(str(exc)) from None
     elapsed = time.perf_counter() - start

@@ -28,8 +28,13 @@ from cod_datasets.synthetic.rigs import SensorRig
 from cod_datasets.synthetic.scene import Scene
 from cod_datasets.synthetic.shadows import GroundShadows, ground_shadows
 from cod_datasets.synthetic.sky import sky_colour
-from cod_datasets.synthetic.surface import PrimitiveSurfaces, primitive_surfaces
-from cod_datasets.synthetic.textures import NoiseBank, PrimitiveShader, ground_albedo
+from cod_datasets.synthetic.surface import CHUNK_ROWS, SurfaceChunk, primitive_surfaces
+from cod_datasets.synthetic.textures import (
+    NoiseBank,
+    ground_albedo,
+    primitive_albedo,
+    texture_params,
+)
 
 
 @dataclass(kw_only=True)
@@ -92,13 +97,19 @@ def _shadows(scene: Scene, rig: SensorRig) -> GroundShadows:
 
 
 def _lit_with_fog(
-    colour: np.ndarray, shade: np.ndarray, distance: np.ndarray, haze: float, horizon: np.ndarray
+    colour: np.ndarray,
+    shade: np.ndarray,
+    distance: np.ndarray,
+    haze: float,
+    horizon: np.ndarray,
+    lens: np.ndarray,
 ) -> np.ndarray:
     """``colour (n, 3)`` (albedo, in place) times ``shade (n,)``, blended towards the horizon
-    colour with ``distance (n,)`` (aerial perspective)."""
+    colour with ``distance (n,)`` (aerial perspective), times the lens factor ``lens (n,)``
+    (vignetting and the scale to grey levels)."""
     keep = np.exp(np.float32(-haze) * distance)  # share of the surface colour left
-    colour *= (shade * keep)[:, None]
-    colour += (np.float32(1.0) - keep)[:, None] * horizon[None]
+    colour *= (shade * keep * lens)[:, None]
+    colour += ((np.float32(1.0) - keep) * lens)[:, None] * horizon[None]
     return colour
 
 
@@ -125,12 +136,12 @@ def _shade_ground(
     return colour, shade
 
 
-def _specular(part, spec, ndotl, light, rig: SensorRig) -> np.ndarray:
-    """(n,) highlight and sky reflection weight of a shiny part's pixels."""
+def _specular(chunk: SurfaceChunk, rows: np.ndarray, spec, ndotl, light, rig) -> np.ndarray:
+    """(k,) highlight and sky-reflection weight of the shiny ``rows`` of ``chunk``."""
     L = light.sun_dir.astype(np.float32)
-    view = -np.take(rig.camera_rays.flat_dirs, part.at, axis=0)
+    view = -np.take(rig.camera_rays.flat_dirs, chunk.at[rows], axis=0)
     view /= np.linalg.norm(view, axis=1, keepdims=True)
-    nrm = part.normal
+    nrm = chunk.normal[rows]
     half = view + L[None]
     half /= np.linalg.norm(half, axis=1, keepdims=True)
     highlight = np.clip(np.einsum("ij,ij->i", half, nrm), 0.0, 1.0) ** 40
@@ -138,37 +149,35 @@ def _specular(part, spec, ndotl, light, rig: SensorRig) -> np.ndarray:
     return spec * (light.sun * highlight * 1.5 * (ndotl > 0) + 0.25 * reflect)
 
 
-def _shade_primitives(
-    scene: Scene, rig: SensorRig, noise: NoiseBank, surfaces: PrimitiveSurfaces, shadows
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Albedo (m, 3), shading (m,) and specular weight (m,) of the pixels of every primitive
-    (grouped as in ``surfaces``)."""
+def _shade_chunk(
+    scene: Scene, rig: SensorRig, noise: NoiseBank, chunk: SurfaceChunk, params, shadows
+) -> np.ndarray:
+    """Lit colour (n, 3) of a chunk of primitive pixels, haze included."""
     light = scene.lighting
-    m = len(surfaces.at)
-    colour = np.empty((m, 3), np.float32)
-    ndotl = np.empty(m, np.float32)
-    up = np.empty(m, np.float32)
-    gloss = np.zeros(m, np.float32)
-    shader = PrimitiveShader(scene, noise)
-    L = light.sun_dir.astype(np.float32)
-    z = np.array([0.0, 0.0, 1.0], np.float32)
-    for part in surfaces.parts:
-        rows = part.rows
-        colour[rows], spec = shader(part)
-        ndotl[rows] = part.normal_dot(L)
-        up[rows] = part.normal_dot(z)
-        if np.any(spec):
-            gloss[rows] = _specular(part, spec, ndotl[rows], light, rig)
+    horizon = light.sky_horizon.astype(np.float32)
+    colour, spec = primitive_albedo(scene, noise, chunk, params)
+    ndotl = chunk.normal_dot(light.sun_dir)
+    up = chunk.normal_dot(np.array([0.0, 0.0, 1.0]))
+    spec = np.broadcast_to(np.asarray(spec, np.float32), ndotl.shape)
+    shiny = np.flatnonzero(spec) if spec.any() else np.zeros(0, np.int64)
+    if shiny.size:
+        gloss = _specular(chunk, shiny, spec[shiny], ndotl[shiny], light, rig)
     np.maximum(ndotl, 0.0, out=ndotl)
     shade = np.float32(light.ambient * 0.6) + np.float32(light.ambient * 0.4) * up
-    point = surfaces.point
+    point = chunk.point
     low = np.flatnonzero(point[:, 2] < rig.ground_z + 0.2)
     if low.size:
         sun_block, contact = shadows().lookup(point[low, 0], point[low, 1])
         shade[low] *= 1.0 - np.float32(0.55) * contact
         ndotl[low] *= 1.0 - sun_block
     shade += np.float32(light.sun) * ndotl
-    return colour, shade, gloss
+    distance = chunk.t * rig.pixel_dir_norm.reshape(-1)[chunk.at]
+    lens = rig.lens_gain[chunk.at]
+    lit = _lit_with_fog(colour, shade, distance, light.haze, horizon, lens)
+    if shiny.size:
+        keep = np.exp(np.float32(-light.haze) * distance[shiny])
+        lit[shiny] += (gloss * keep * lens[shiny])[:, None] * horizon[None]
+    return lit
 
 
 class _Lazy:
@@ -197,33 +206,32 @@ def render_camera(scene: Scene, rig: SensorRig, rng: np.random.Generator) -> Cam
     dir_norm = rig.pixel_dir_norm.reshape(-1)
     colour = np.empty((h * w, 3), np.float32)
     ground = np.flatnonzero(prim == GROUND)
-    if ground.size:
-        t = t_flat[ground]
-        albedo, shade = _shade_ground(scene, rig, noise, ground, t, shadows)
-        lit = _lit_with_fog(albedo, shade, t * dir_norm[ground], light.haze, horizon)
-        _put_rows(colour, ground, lit)
+    for start in range(0, ground.size, CHUNK_ROWS):
+        at = ground[start : start + CHUNK_ROWS]
+        t = t_flat[at]
+        albedo, shade = _shade_ground(scene, rig, noise, at, t, shadows)
+        lens = rig.lens_gain[at]
+        lit = _lit_with_fog(albedo, shade, t * dir_norm[at], light.haze, horizon, lens)
+        _put_rows(colour, at, lit)
     surfaces = primitive_surfaces(buf, grid, scene.prims)
-    if len(surfaces.at):
-        albedo, shade, gloss = _shade_primitives(scene, rig, noise, surfaces, shadows)
-        distance = surfaces.t * dir_norm[surfaces.at]
-        lit = _lit_with_fog(albedo, shade, distance, light.haze, horizon)
-        shiny = np.flatnonzero(gloss)
-        keep = np.exp(np.float32(-light.haze) * distance[shiny])
-        lit[shiny] += (gloss[shiny] * keep)[:, None] * horizon[None]
-        _put_rows(colour, surfaces.at, lit)
+    params = texture_params(scene)
+    for rows in surfaces.chunk_slices():
+        chunk = surfaces.chunk(rows)
+        _put_rows(colour, chunk.at, _shade_chunk(scene, rig, noise, chunk, params, shadows))
     sky = np.flatnonzero(prim == NO_HIT)
-    _put_rows(colour, sky, sky_colour(rig, light, noise, sky))
-    # Exposure, white balance, vignetting, optics blur, sensor noise, gamma.
-    gain = light.exposure * rng.uniform(0.95, 1.05, 3) * 255.0
-    image = cv2.multiply(colour.reshape(h, w, 3), rig.vignette)
-    image = cv2.multiply(image, (*(float(g) for g in gain), 0.0))
-    image = cv2.GaussianBlur(image, (0, 0), float(rng.uniform(0.5, 0.85)))
+    sky_lit = sky_colour(rig, light, noise, sky)
+    sky_lit *= rig.lens_gain[sky][:, None]
+    _put_rows(colour, sky, sky_lit)
+    # The colours are grey levels, vignetting included. Optics blur, sensor noise, then the
+    # exposure and white balance of this frame with the gamma curve, as one look-up table.
+    gain = light.exposure * rng.uniform(0.95, 1.05, 3)
+    image = cv2.GaussianBlur(colour.reshape(h, w, 3), (0, 0), float(rng.uniform(0.5, 0.85)))
     encoded = cv2.convertScaleAbs(cv2.max(image, 0.0))  # rounds and saturates to 0..255
     # Sensor noise: a uniform byte per value looked up in the noise quantiles, added in two
     # saturating 8-bit steps (the positive and the negative part).
     raw = np.frombuffer(rng.bytes(encoded.size), np.uint8).reshape(encoded.shape)
     encoded = cv2.subtract(cv2.add(encoded, cv2.LUT(raw, _NOISE_UP)), cv2.LUT(raw, _NOISE_DOWN))
-    return CameraRender(image=cv2.LUT(encoded, _GAMMA), masks=masks)
+    return CameraRender(image=cv2.LUT(encoded, _tone_curve(gain)), masks=masks)
 
 
 def _triangular_quantiles(half_width: float) -> np.ndarray:
@@ -239,4 +247,9 @@ def _triangular_quantiles(half_width: float) -> np.ndarray:
 _NOISE = np.round(_triangular_quantiles(3.0 * np.sqrt(6.0))).astype(np.int16)
 _NOISE_UP = np.clip(_NOISE, 0, None).astype(np.uint8)
 _NOISE_DOWN = np.clip(-_NOISE, 0, None).astype(np.uint8)
-_GAMMA = (np.clip((np.arange(256) / 255.0) ** (1 / 1.1), 0, 1) * 255 + 0.5).astype(np.uint8)
+
+
+def _tone_curve(gain: np.ndarray) -> np.ndarray:
+    """(256, 1, 3) uint8 look-up table: grey level × per-channel ``gain (3,)``, gamma 1/1.1."""
+    level = np.arange(256, dtype=np.float64)[:, None] * np.asarray(gain)[None, :] / 255.0
+    return (np.clip(level, 0, 1) ** (1 / 1.1) * 255 + 0.5).astype(np.uint8).reshape(256, 1, 3)

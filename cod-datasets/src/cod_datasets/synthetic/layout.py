@@ -7,6 +7,7 @@ up from the road surface. :class:`RoadFrame` maps them to the rig frame.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import numpy as np
 
@@ -164,6 +165,24 @@ def sample_layout(
     return layout
 
 
+#: Distances from the sensor (along the street) where long pavements are cut into pieces:
+#: short pieces near the sensors, long ones far away, so each piece's window of rays is tight.
+_CUTS = np.array([0.0, 4.0, 8.0, 13.0, 19.0, 27.0, 38.0, 53.0, 75.0, 105.0, 150.0, 210.0])
+
+
+def _split_near(pieces: list[tuple[float, float]], s_sensor: float) -> list[tuple[float, float]]:
+    """``pieces`` (s ranges of at least 1 m) cut at :data:`_CUTS` around ``s_sensor``."""
+    cuts = np.concatenate([s_sensor - _CUTS[1:], s_sensor + _CUTS])
+    out = []
+    for a, b in pieces:
+        if b - a < 1.0:
+            continue
+        inner = np.sort(cuts[(cuts > a + 0.5) & (cuts < b - 0.5)])
+        bounds = [a, *inner.tolist(), b]
+        out += list(pairwise(bounds))
+    return out
+
+
 def add_background(
     prims: PrimitiveSet, layout: RoadLayout, frame: RoadFrame, rng: np.random.Generator
 ) -> list[np.ndarray]:
@@ -182,9 +201,7 @@ def add_background(
         pw = layout.pavement_width[side]
         d_mid = sign * (layout.half_width + pw / 2)
         shade = float(rng.uniform(0.55, 0.75))
-        for a, b in pieces:
-            if b - a < 1.0:
-                continue
+        for a, b in _split_near(pieces, float(frame.to_road(0.0, 0.0)[0])):
             _add_box(
                 prims,
                 frame,

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from cod_datasets.synthetic.culling import lidar_windows
@@ -38,52 +39,55 @@ class LidarScan:
 
 
 def simulate_lidar(scene: Scene, rig: SensorRig, rng: np.random.Generator) -> LidarScan:
-    """Ray-cast one sweep of ``rig``'s LiDAR through ``scene``."""
+    """Ray-cast one sweep of ``rig``'s LiDAR through ``scene`` (points in scan order)."""
     grid = rig.lidar_rays
     origin = grid.origin
     buf = HitBuffer.with_ground(grid)
     prims = scene.prims
     street = StreetAxes(grid, scene.frame.rotation)
     cast_windows(buf, grid, prims, lidar_windows(prims.bounding_corners(), rig), street)
-    surfaces = primitive_surfaces(buf, grid, prims, parts=False)
-    n_rays = buf.t.size
-    normal = np.zeros((n_rays, 3), np.float32)
-    normal[:, 2] = 1.0
-    face = np.zeros(n_rays, np.int8)
-    normal[surfaces.at], face[surfaces.at] = surfaces.normals(prims)
+    # Per ray: cosine of the angle of incidence and the face code (glass windows drop more).
+    surfaces = primitive_surfaces(buf, grid, prims)
+    cos_all = np.abs(grid.planes[2]).reshape(-1).copy()  # the ground's normal is up
+    face_all = np.zeros(cos_all.shape, np.int8)
+    for rows in surfaces.chunk_slices():
+        chunk = surfaces.chunk(rows)
+        face_all[chunk.at] = chunk.face
+        d_hit = np.take(grid.flat_dirs, chunk.at, axis=0)
+        cos_all[chunk.at] = np.abs(np.einsum("ni,ni->n", chunk.normal, d_hit))
     t_all = buf.t.reshape(-1)
     keep = np.flatnonzero(t_all <= rig.max_range)
     n = keep.size
-    t, prim, normal = t_all[keep], buf.prim.reshape(-1)[keep], normal[keep]
-    d = grid.flat_dirs[keep]
-    point = origin[None, :] + t[:, None] * d
+    t, prim, cos_inc = t_all[keep], buf.prim.reshape(-1)[keep], cos_all[keep]
     refl = np.empty(n, np.float32)
     obj = prim >= 0
     refl[obj] = prims.reflectivity[prim[obj]]
-    ground = prim == GROUND
-    if ground.any():
-        s, dd = scene.frame.to_road(point[ground, 0], point[ground, 1])
-        mat = scene.layout.ground_material(s, dd)
+    ground = np.flatnonzero(prim == GROUND)
+    if ground.size:
+        at = keep[ground]
+        x = origin[0] + t[ground] * np.take(grid.planes[0].reshape(-1), at)
+        y = origin[1] + t[ground] * np.take(grid.planes[1].reshape(-1), at)
+        mat = scene.layout.ground_material(*scene.frame.to_road(x, y))
         table = np.zeros(int(max(Material)) + 1, np.float32)
         for key, value in GROUND_REFLECTIVITY.items():
             table[key] = value
-        refl[ground] = table[mat] * rng.uniform(0.75, 1.25, int(ground.sum())).astype(np.float32)
-    cos_inc = np.abs(np.einsum("ni,ni->n", normal, d)).astype(np.float32)
+        refl[ground] = table[mat] * rng.uniform(0.75, 1.25, ground.size).astype(np.float32)
     material = np.full(n, -1, np.int32)
     material[obj] = prims.material[prim[obj]]
     # Dropout: base rate, far and dark surfaces, grazing incidence, glass.
     p_drop = 0.02 + 0.5 * np.clip(t / rig.max_range, 0, 1) ** 3 * (1.2 - refl)
     p_drop += 0.6 * np.clip(0.12 - cos_inc, 0, None) / 0.12
-    glass = (material == Material.CAR_GLASS) & (face[keep] != 2)  # windows, not the roof
+    glass = (material == Material.CAR_GLASS) & (face_all[keep] != 2)  # windows, not the roof
     p_drop[glass] = 0.75
-    survive = rng.random(n) >= np.clip(p_drop, 0, 1)
-    t_noisy = t + rng.normal(0.0, RANGE_NOISE, n).astype(np.float32)
-    xyz = origin[None, :] + t_noisy[:, None] * d
+    survive = np.flatnonzero(rng.random(n) >= np.clip(p_drop, 0, 1))
+    m = survive.size
+    t, refl, cos_inc, prim = t[survive], refl[survive], cos_inc[survive], prim[survive]
+    t_noisy = t + rng.standard_normal(m, dtype=np.float32) * np.float32(RANGE_NOISE)
+    rays = keep[survive]
+    xyz = [origin[i] + t_noisy * np.take(grid.planes[i].reshape(-1), rays) for i in range(3)]
     intensity = refl * (0.3 + 0.7 * cos_inc) * (1.0 / (1.0 + (t / 120.0) ** 2))
-    intensity = intensity + rng.normal(0.0, 0.015, n).astype(np.float32)
+    intensity += rng.standard_normal(m, dtype=np.float32) * np.float32(0.015)
     intensity = np.round(np.clip(intensity, 0.0, 0.99), 2)
-    points = np.concatenate([xyz, intensity[:, None]], axis=1).astype(np.float32)[survive]
-    object_index = np.where(obj, prims.object_index[np.maximum(prim, 0)], -1).astype(np.int32)[
-        survive
-    ]
-    return LidarScan(points=points, object_index=object_index)
+    points = cv2.merge([*xyz, intensity.astype(np.float32)]).reshape(m, 4)
+    object_index = np.where(prim >= 0, prims.object_index[np.maximum(prim, 0)], -1)
+    return LidarScan(points=points, object_index=object_index.astype(np.int32))

@@ -61,14 +61,32 @@ def polygons_overlap(a: np.ndarray, b: np.ndarray) -> bool:
     return True
 
 
+def _axes(polys: np.ndarray) -> np.ndarray:
+    """(..., 4, 2) edge normals of quadrilaterals (..., 4, 2)."""
+    edges = np.roll(polys, -1, axis=-2) - polys
+    return np.stack([-edges[..., 1], edges[..., 0]], axis=-1)
+
+
 class _Occupancy:
+    """Footprints taken so far; a new one is added only if it overlaps none (separating axes,
+    tested against all of them at once)."""
+
     def __init__(self, blocked: list[np.ndarray]) -> None:
-        self.blocked = list(blocked)
+        self.polys = np.asarray(blocked, np.float64).reshape(-1, 4, 2)
+        self.axes = _axes(self.polys)
 
     def try_add(self, poly: np.ndarray) -> bool:
-        if any(polygons_overlap(poly, other) for other in self.blocked):
-            return False
-        self.blocked.append(poly)
+        if len(self.polys):
+            axes = np.concatenate(
+                [np.broadcast_to(_axes(poly), self.axes.shape), self.axes], axis=1
+            )  # (B, 8, 2)
+            pa = np.einsum("kj,baj->bak", poly, axes)  # (B, 8, 4)
+            pb = np.einsum("bkj,baj->bak", self.polys, axes)
+            separated = (pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1))
+            if not separated.any(axis=1).all():
+                return False
+        self.polys = np.concatenate([self.polys, poly[None]])
+        self.axes = np.concatenate([self.axes, _axes(poly)[None]])
         return True
 
 

@@ -29,7 +29,10 @@ Window = tuple[slice, slice]
 
 #: Windows with fewer rays than this are cast together, as one flat batch of (ray, primitive)
 #: pairs per shape, instead of one primitive at a time.
-BATCH_BELOW = 3000
+BATCH_BELOW = 800
+#: Larger windows are cast in bands of about this many rays, so the arrays of one step stay in
+#: the CPU's cache (numpy then runs about twice as fast as on whole-image arrays).
+BAND_RAYS = 16384
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -326,13 +329,16 @@ def cast_windows(
     rays, owners = [], []
     for i in np.flatnonzero(~small):
         k = int(windows.prim[i])
-        win = windows.window(i)
-        t = primitive_t(grid, prims, k, win, street)
-        keep_nearer(buf, t, k, win)
-        if collect is not None and collect[k]:
-            r, c = np.nonzero(t < np.inf)
-            rays.append((r + win[0].start) * width + c + win[1].start)
-            owners.append(np.full(len(r), k, np.int64))
+        rows, cols = windows.window(i)
+        step = max(BAND_RAYS // (cols.stop - cols.start), 1)
+        for r0 in range(rows.start, rows.stop, step):
+            win = (slice(r0, min(r0 + step, rows.stop)), cols)
+            t = primitive_t(grid, prims, k, win, street)
+            keep_nearer(buf, t, k, win)
+            if collect is not None and collect[k]:
+                r, c = np.nonzero(t < np.inf)
+                rays.append((r + win[0].start) * width + c + win[1].start)
+                owners.append(np.full(len(r), k, np.int64))
     if small.any():
         pairs = _cast_batch(buf, grid, prims, windows.select(small))
         if collect is not None:

@@ -8,7 +8,7 @@ x along the view, ground at ``ground_z``).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -113,12 +113,16 @@ class SensorRig:
 
     @cached_property
     def vignette(self) -> np.ndarray:
-        """(H, W, 3) float32 lens fall-off, 1 at the image centre (same in every channel)."""
+        """(H, W) float32 lens fall-off, 1 at the image centre."""
         h, w = self.image_size
         yy, xx = np.ogrid[:h, :w]
         r2 = ((xx - w / 2) / (w / 2)) ** 2 + ((yy - h / 2) / (w / 2)) ** 2
-        fall_off = (1.0 - 0.18 * r2).astype(np.float32)
-        return np.ascontiguousarray(np.repeat(fall_off[..., None], 3, axis=2))
+        return (1.0 - 0.18 * r2).astype(np.float32)
+
+    @cached_property
+    def lens_gain(self) -> np.ndarray:
+        """(H*W,) float32 factor from scene radiance (0..1) to grey levels: 255 × vignette."""
+        return (self.vignette * 255.0).reshape(-1)
 
     @cached_property
     def camera_rays(self) -> RayGrid:
@@ -142,8 +146,12 @@ class SensorRig:
         return uv, rect[..., 2]
 
 
+@lru_cache(maxsize=4)
 def kitti_rig(*, azimuth_steps: int = 2048) -> SensorRig:
-    """The KITTI rig: HDL-64E at 1.73 m, the 2011_09_26 camera calibration, 1242×375 images."""
+    """The KITTI rig: HDL-64E at 1.73 m, the 2011_09_26 camera calibration, 1242×375 images.
+
+    One object per argument (rigs are immutable), so its cached rays serve every dataset.
+    """
     calib = Calibration(
         P2=np.array(_KITTI_P2),
         R0_rect=np.array(_KITTI_R0),
@@ -163,6 +171,7 @@ def kitti_rig(*, azimuth_steps: int = 2048) -> SensorRig:
     )
 
 
+@lru_cache(maxsize=4)
 def dair_rig(
     *,
     pole_height: float = 6.0,

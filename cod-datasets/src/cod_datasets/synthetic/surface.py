@@ -1,15 +1,16 @@
-"""The surfaces the rays of a grid hit: per primitive, its rays, hit points, faces and normals.
+"""The surfaces the rays of a grid hit: hit points, local points, faces and normals.
 
-Rays are grouped by the primitive they hit with one radix sort, so every later step works on
-each primitive's own rays (views into one array), never on primitives × rays. A box's normal is
-one of its six face normals, so boxes keep a face code and their normals come from a table.
-Point arithmetic on (n, 3) arrays goes through ``cv2.transform``, which is several times faster
-than numpy's small matrix products.
+Rays are grouped by the primitive they hit — boxes first, then by material, so each material's
+rays are contiguous — with one radix sort; every later step then works on runs of rows,
+never on primitives × rays. A box's normal is one of its six face normals, so boxes keep a face
+code and their normals come from a table. Point arithmetic on (n, 3) arrays goes through
+``cv2.transform``, which is several times faster than numpy's small matrix products.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import pairwise
 
 import cv2
 import numpy as np
@@ -25,16 +26,10 @@ def affine(points: np.ndarray, M: np.ndarray) -> np.ndarray:
     return out.reshape(len(points), M.shape[0])
 
 
-def dot(points: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """(n,) float32 ``points (n, 3) @ v (3,)``."""
-    return affine(points, np.append(np.asarray(v, np.float32), 0.0)[None])[:, 0]
-
-
-def _box_faces(loc: np.ndarray, half: np.ndarray) -> np.ndarray:
-    """Face code ``2 · axis + (side > 0)`` of box hit points ``loc`` (the most extreme axis)."""
-    scale = np.zeros((3, 4), np.float32)
-    scale[[0, 1, 2], [0, 1, 2]] = 1.0 / np.maximum(half, 1e-6)
-    qx, qy, qz = (q.reshape(-1) for q in cv2.split(affine(loc, scale).reshape(-1, 1, 3)))
+def _box_faces(loc: np.ndarray, inv_half: np.ndarray) -> np.ndarray:
+    """Face code ``2 · axis + (side > 0)`` of box hit points ``loc (n, 3)`` (``inv_half (n, 3)``
+    the inverse half sizes): the axis along which the point is most extreme."""
+    qx, qy, qz = (loc[:, i] * inv_half[:, i] for i in range(3))
     ax, ay, az = np.abs(qx), np.abs(qy), np.abs(qz)
     x_wins = ax >= ay
     x_wins &= ax >= az
@@ -46,150 +41,194 @@ def _box_faces(loc: np.ndarray, half: np.ndarray) -> np.ndarray:
     return code
 
 
-def _box_faces_rows(loc: np.ndarray, half: np.ndarray) -> np.ndarray:
-    """:func:`_box_faces` with one half-size ``half (n, 3)`` per row."""
-    q = loc / np.maximum(half, 1e-6)
-    a = np.abs(q)
-    x_wins = (a[:, 0] >= a[:, 1]) & (a[:, 0] >= a[:, 2])
-    y_wins = ~x_wins & (a[:, 1] >= a[:, 2])
-    axis = np.where(x_wins, 0, np.where(y_wins, 1, 2))
-    side = q[np.arange(len(q)), axis] > 0
-    return (axis * 2 + side).astype(np.int8)
-
-
-def _curved_normals(kind: int, loc: np.ndarray, size: np.ndarray, R: np.ndarray):
-    """``(face (n,), normal (n, 3))`` of cylinder or ellipsoid hit points ``loc``."""
+def _curved_normal(kind: int, loc: np.ndarray, size: np.ndarray, R: np.ndarray):
+    """``(cap (n,) bool, normal (n, 3) rig frame)`` of hit points ``loc (n, 3)`` on one
+    cylinder or ellipsoid of shape ``size (3,)`` and rotation ``R``."""
+    size = np.maximum(size.astype(np.float32), 1e-6)
     if kind == CYLINDER:
-        r, _, hz = (max(float(v), 1e-6) for v in size)
         radial = np.hypot(loc[:, 0], loc[:, 1])
-        cap = np.abs(loc[:, 2]) / np.float32(hz) > radial / np.float32(r)
+        cap = np.abs(loc[:, 2]) / size[2] > radial / size[0]
         n = np.zeros_like(loc)
         n[:, :2] = loc[:, :2] / np.maximum(radial, 1e-6)[:, None]
         n[cap, :2] = 0.0
         n[cap, 2] = np.sign(loc[cap, 2])
-        face = cap.astype(np.int8)
-    else:
-        n = loc / (np.maximum(size, 1e-6).astype(np.float32) ** 2)
-        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
-        face = np.zeros(len(loc), np.int8)
-    return face, affine(n, np.concatenate([R, np.zeros((3, 1))], axis=1))
+    else:  # ellipsoid: the gradient of its equation
+        cap = np.zeros(len(loc), bool)
+        n = loc / size**2
+        n /= np.sqrt(np.maximum(np.einsum("ij,ij->i", n, n), 1e-18))[:, None]
+    return cap, affine(n, np.concatenate([R, np.zeros((3, 1))], axis=1))
 
 
-class SurfacePart:
-    """The rays primitive ``index`` won: rows ``rows`` of a :class:`PrimitiveSurfaces`.
+#: Rows per chunk: the arrays of one step stay in the CPU's cache (about 2x faster than
+#: whole-image arrays in numpy).
+CHUNK_ROWS = 16384
 
-    Attributes (n rays): ``at``, ``t``, ``point`` (views), ``local (n, 3)`` hit points in the
-    primitive's frame, ``face (n,)`` int8 — boxes: the axis of the face (0 x, 1 y, 2 z);
-    cylinders: 1 on an end cap, 0 on the side; ellipsoids: 0.
+
+@dataclass(kw_only=True)
+class SurfaceChunk:
+    """Surface geometry of ``rows`` (a slice of a :class:`PrimitiveSurfaces`), n rows.
+
+    Attributes:
+        at, t, prim: (n,) views of the parent's rows.
+        point: (n, 3) hit points, rig frame.
+        local: (n, 3) hit points in their primitive's frame.
+        face: (n,) int8 — boxes: the axis of the face (0 x, 1 y, 2 z); cylinders: 1 on an end
+            cap, 0 on the side; ellipsoids: 0.
+        material: the material of every row of the chunk.
     """
 
-    def __init__(self, owner: PrimitiveSurfaces, index: int, rows: slice, prims) -> None:
-        self.index, self.rows = index, rows
-        self.at, self.t, self.point = owner.at[rows], owner.t[rows], owner.point[rows]
-        self.local = affine(self.point, owner.to_local[index])
-        self.kind = int(prims.kind[index])
-        if self.kind == BOX:
-            self.code = _box_faces(self.local, prims.size[index])
-            self.face = self.code // 2
-            self._faces = owner.face_normals[index]  # (6, 3) outward normals, rig frame
-            self._normal = None
-        else:
-            R = prims.rot[index]
-            self.face, self._normal = _curved_normals(self.kind, self.local, prims.size[index], R)
+    rows: slice
+    at: np.ndarray
+    t: np.ndarray
+    prim: np.ndarray
+    point: np.ndarray
+    local: np.ndarray
+    face: np.ndarray
+    material: int
+    _code: np.ndarray | None  # boxes: 6 · primitive + face code
+    _faces: np.ndarray  # (P * 6, 3) outward face normals of every primitive's box, rig frame
+    _normal: np.ndarray | None  # cylinders and ellipsoids: normals, rig frame
+
+    def normal_dot(self, v: np.ndarray) -> np.ndarray:
+        """(n,) float32 ``normal @ v`` for a fixed vector ``v (3,)``."""
+        v = np.asarray(v, np.float32)
+        if self._code is not None:
+            return np.take(self._faces @ v, self._code)
+        return self._normal @ v
 
     @property
     def normal(self) -> np.ndarray:
         """(n, 3) outward unit normals, rig frame."""
-        if self._normal is None:
-            return self._faces[self.code]
+        if self._code is not None:
+            return np.take(self._faces, self._code, axis=0)
         return self._normal
-
-    def normal_dot(self, v: np.ndarray) -> np.ndarray:
-        """(n,) float32 ``normal @ v`` for a fixed vector ``v (3,)``."""
-        if self._normal is None:
-            return np.take(self._faces @ np.asarray(v, np.float32), self.code)
-        return dot(self._normal, v)
 
 
 @dataclass(kw_only=True)
 class PrimitiveSurfaces:
-    """All m rays that hit a primitive, grouped by primitive: ``at (m,)`` flat ray indices,
-    ``t (m,)``, ``point (m, 3)`` (rig frame); ``parts`` one :class:`SurfacePart` per primitive;
-    per primitive, ``to_local (P, 3, 4)`` the rig → primitive affine map and ``face_normals
-    (P, 6, 3)`` the outward normals of its bounding box's faces (-x, +x, -y, +y, -z, +z)."""
+    """All m rays that hit a primitive, grouped by primitive: boxes first, then cylinders and
+    ellipsoids; within that by material, then by primitive.
+
+    Attributes (m rows):
+        at: (m,) flat ray indices into the grid.
+        t: (m,) ray parameters.
+        prim: (m,) the primitive of each row.
+        runs: ``(primitive, start, stop)`` of each primitive's rows.
+    """
 
     at: np.ndarray
     t: np.ndarray
-    point: np.ndarray
-    parts: list[SurfacePart]
-    to_local: np.ndarray
-    face_normals: np.ndarray
     prim: np.ndarray
+    runs: list[tuple[int, int, int]]
+    grid: RayGrid
+    prims: FrozenPrimitives
+    _to_local: np.ndarray  # (P, 3, 4) rig → primitive frame
+    _inv_half: np.ndarray  # (P, 3) inverse half sizes
+    _faces: np.ndarray
 
-    def normals(self, prims: FrozenPrimitives) -> tuple[np.ndarray, np.ndarray]:
-        """``(normal (m, 3), face (m,))`` of every row at once (no per-primitive work: for
-        callers that need the geometry but not the primitives' own pixels)."""
-        M = self.to_local[self.prim]  # (m, 3, 4)
-        loc = np.einsum("mij,mj->mi", M[:, :, :3], self.point) + M[:, :, 3]
-        kind = prims.kind[self.prim]
-        size = prims.size[self.prim].astype(np.float32)
-        normal = np.empty_like(loc)
-        face = np.zeros(len(loc), np.int8)
-        box = np.flatnonzero(kind == BOX)
-        code = _box_faces_rows(loc[box], size[box])
-        normal[box] = self.face_normals[self.prim[box], code]
-        face[box] = code // 2
-        curved = np.flatnonzero(kind != BOX)
-        if curved.size:
-            cyl = kind[curved] == CYLINDER
-            lc, sc = loc[curved], size[curved]
-            radial = np.hypot(lc[:, 0], lc[:, 1])
-            cap = cyl & (np.abs(lc[:, 2]) / np.maximum(sc[:, 2], 1e-6) > radial / sc[:, 0])
-            n = lc / np.maximum(sc, 1e-6) ** 2  # ellipsoid
-            n[cyl, :2] = lc[cyl, :2] / np.maximum(radial[cyl], 1e-6)[:, None]
-            n[cyl, 2] = 0.0
-            n[cap, :2] = 0.0
-            n[cap, 2] = np.sign(lc[cap, 2])
-            n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
-            R = self.to_local[self.prim[curved], :, :3]  # rig → local; normals go back
-            normal[curved] = np.einsum("mji,mj->mi", R, n)
-            face[curved] = cap
-        return normal, face
+    def chunk_slices(self, max_rows: int = CHUNK_ROWS) -> list[slice]:
+        """Row slices of at most ``max_rows`` rows, each of one material and one shape family."""
+        cuts = {0, len(self.at)}
+        key_prev = None
+        for k, start, _ in self.runs:
+            key = (int(self.prims.kind[k]) != BOX, int(self.prims.material[k]))
+            if key != key_prev:
+                cuts.add(start)
+                key_prev = key
+        bounds = sorted(cuts)
+        out = []
+        for a, b in pairwise(bounds):
+            out += [slice(s, min(s + max_rows, b)) for s in range(a, b, max_rows)]
+        return out
+
+    def chunk(self, rows: slice) -> SurfaceChunk:
+        """The geometry of ``rows`` (one of :meth:`chunk_slices`)."""
+        prims, grid = self.prims, self.grid
+        at, t, prim = self.at[rows], self.t[rows], self.prim[rows]
+        point = np.take(grid.flat_dirs, at, axis=0)
+        point *= t[:, None]
+        point += grid.origin[None, :]
+        local = np.empty_like(point)
+        for k, start, stop in self._runs_in(rows):
+            piece = slice(start - rows.start, stop - rows.start)
+            if stop - start > 64:
+                local[piece] = affine(point[piece], self._to_local[k])
+            else:
+                M = self._to_local[k]
+                local[piece] = point[piece] @ M[:, :3].T + M[:, 3]
+        first = int(prim[0])
+        material = int(prims.material[first])
+        if int(prims.kind[first]) == BOX:
+            code = _box_faces(local, np.take(self._inv_half, prim, axis=0))
+            return SurfaceChunk(
+                rows=rows,
+                at=at,
+                t=t,
+                prim=prim,
+                point=point,
+                local=local,
+                face=code // 2,
+                material=material,
+                _code=prim.astype(np.int64) * 6 + code,
+                _faces=self._faces,
+                _normal=None,
+            )
+        face = np.empty(len(at), np.int8)
+        normal = np.empty_like(point)
+        for k, start, stop in self._runs_in(rows):
+            piece = slice(start - rows.start, stop - rows.start)
+            cap, normal[piece] = _curved_normal(
+                int(prims.kind[k]), local[piece], prims.size[k], prims.rot[k]
+            )
+            face[piece] = cap
+        return SurfaceChunk(
+            rows=rows,
+            at=at,
+            t=t,
+            prim=prim,
+            point=point,
+            local=local,
+            face=face,
+            material=material,
+            _code=None,
+            _faces=self._faces,
+            _normal=normal,
+        )
+
+    def _runs_in(self, rows: slice):
+        for k, start, stop in self.runs:
+            lo, hi = max(start, rows.start), min(stop, rows.stop)
+            if lo < hi:
+                yield k, lo, hi
 
 
-def primitive_surfaces(
-    buf: HitBuffer, grid: RayGrid, prims: FrozenPrimitives, *, parts: bool = True
-) -> PrimitiveSurfaces:
-    """Group the rays of ``buf`` that hit a primitive; with ``parts``, one :class:`SurfacePart`
-    per primitive (local points, faces, normals) for per-primitive shading."""
+def primitive_surfaces(buf: HitBuffer, grid: RayGrid, prims: FrozenPrimitives) -> PrimitiveSurfaces:
+    """Group the rays of ``buf`` that hit a primitive (see :class:`PrimitiveSurfaces`)."""
     flat = buf.prim.reshape(-1)
     at = np.flatnonzero(flat >= 0)
-    keys = flat[at]
-    small = len(prims) < np.iinfo(np.int16).max
+    n_prims = len(prims)
+    by_kind = np.lexsort((np.arange(n_prims), prims.material, prims.kind != BOX))
+    rank = np.empty(n_prims, np.int64)
+    rank[by_kind] = np.arange(n_prims)
+    keys = np.take(rank, flat[at])
+    small = n_prims < np.iinfo(np.int16).max
     order = np.argsort(keys.astype(np.int16) if small else keys, kind="stable")  # radix sort
     at = at[order]
-    counts = np.bincount(keys, minlength=len(prims))
+    counts = np.bincount(keys, minlength=n_prims)  # per rank
     ends = np.cumsum(counts)
-    t = buf.t.reshape(-1)[at]
-    point = np.take(grid.flat_dirs, at, axis=0)
-    point *= t[:, None]
-    point += grid.origin[None, :]
-    rot_t = np.transpose(prims.rot, (0, 2, 1))
-    to_local = np.concatenate([rot_t, -np.einsum("pij,pj->pi", rot_t, prims.center)[..., None]], 2)
-    axes = np.transpose(prims.rot, (0, 2, 1))  # (P, 3, 3): row a is local axis a in the rig frame
-    face_normals = np.stack([-axes, axes], axis=2).reshape(len(prims), 6, 3)
-    out = PrimitiveSurfaces(
+    runs = [
+        (int(by_kind[r]), int(ends[r] - counts[r]), int(ends[r])) for r in np.flatnonzero(counts)
+    ]
+    rot_t = np.transpose(prims.rot, (0, 2, 1))  # row a: local axis a in the rig frame
+    shift = -np.einsum("pij,pj->pi", rot_t, prims.center)
+    return PrimitiveSurfaces(
         at=at,
-        t=t,
-        point=point,
-        parts=[],
-        to_local=to_local.astype(np.float32),
-        face_normals=face_normals.astype(np.float32),
-        prim=np.sort(keys),
+        t=buf.t.reshape(-1)[at],
+        prim=np.repeat(by_kind, counts),
+        runs=runs,
+        grid=grid,
+        prims=prims,
+        _to_local=np.concatenate([rot_t, shift[..., None]], axis=2).astype(np.float32),
+        _inv_half=(1.0 / np.maximum(prims.size, 1e-6)).astype(np.float32),
+        _faces=np.stack([-rot_t, rot_t], axis=2).reshape(n_prims * 6, 3).astype(np.float32),
     )
-    if not parts:
-        return out
-    for k in np.flatnonzero(counts):
-        rows = slice(int(ends[k] - counts[k]), int(ends[k]))
-        out.parts.append(SurfacePart(out, int(k), rows, prims))
-    return out

@@ -8,14 +8,14 @@ its own pixels; every primitive on the pixels it won (no passes over the whole i
 
 from __future__ import annotations
 
-from typing import ClassVar
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from cod_datasets.synthetic.primitives import Material
 from cod_datasets.synthetic.scene import Scene
-from cod_datasets.synthetic.surface import SurfacePart
+from cod_datasets.synthetic.surface import SurfaceChunk
 
 _NOISE_SIZE = 256
 
@@ -88,105 +88,129 @@ def ground_albedo(
     return colour
 
 
-class PrimitiveShader:
-    """Albedo and specular weight of the pixels each primitive won."""
+_NOISY: dict[int, tuple[float, float]] = {
+    int(Material.FOLIAGE): (0.4, 14.0),
+    int(Material.TRUNK): (0.15, 20.0),
+    int(Material.WALL): (0.12, 8.0),
+    int(Material.POLE): (0.04, 4.0),
+    int(Material.CLOTH): (0.06, 20.0),
+    int(Material.METAL): (0.05, 10.0),
+    int(Material.SIGN): (0.02, 4.0),
+    int(Material.KERB): (0.05, 8.0),
+}
 
-    _NOISY: ClassVar[dict[int, tuple[float, float]]] = {
-        int(Material.FOLIAGE): (0.4, 14.0),
-        int(Material.TRUNK): (0.15, 20.0),
-        int(Material.WALL): (0.12, 8.0),
-        int(Material.POLE): (0.04, 4.0),
-        int(Material.CLOTH): (0.06, 20.0),
-        int(Material.METAL): (0.05, 10.0),
-        int(Material.SIGN): (0.02, 4.0),
-        int(Material.KERB): (0.05, 8.0),
-    }
 
-    def __init__(self, scene: Scene, noise: NoiseBank) -> None:
-        self.scene, self.noise = scene, noise
-        rng = np.random.default_rng([scene.texture_seed, 7])
-        self.params = rng.random((len(scene.prims), 4)).astype(np.float32)
+@dataclass(kw_only=True)
+class MaterialRows:
+    """Rows of one material, with their primitives' values repeated per row: ``base (n, 3)``
+    colour, ``size (n, 3)``, ``params (n, 4)`` (per-primitive random numbers: window spacing,
+    tints, ...)."""
 
-    def __call__(self, hits: SurfacePart) -> tuple[np.ndarray, float | np.ndarray]:
-        prims = self.scene.prims
-        k = hits.index
-        material = int(prims.material[k])
-        base = prims.color[k]
-        size = prims.size[k].astype(np.float32)
-        loc, face = hits.local, hits.face
-        if material in self._NOISY:
-            amp, scale = self._NOISY[material]
-            n = self.noise.sample(
-                self.noise.fine, (loc[:, 0] + loc[:, 1]) * scale + 64, loc[:, 2] * scale + 64
-            )
-            return base[None, :] * (1.0 + amp * n)[:, None], 0.0
-        if material == Material.PAVEMENT:
-            s, d = self.scene.frame.to_road(hits.point[:, 0], hits.point[:, 1])
-            tile = (np.minimum(_frac(s / 0.4), _frac(d / 0.4)) < 0.06) & (face == 2)
-            grey = (
-                base[0] * (1.0 + 0.04 * self.noise.sample(self.noise.fine, s * 30.0, d * 30.0))
-                - 0.1 * tile
-            )
-            return grey[:, None] * np.array([1.0, 0.98, 0.95], np.float32), 0.0
-        if material == Material.FACADE:
-            return self._facade(k, loc, face, size, base), 0.0
-        if material == Material.CAR_BODY:
-            return self._body(loc, face, size, base), 0.35
-        if material == Material.CAR_GLASS:
-            return self._cabin(loc, face, size, base)
-        if material == Material.TYRE:
-            radial = np.hypot(loc[:, 0], loc[:, 1]) / max(size[0], 1e-6)
-            rim = (face == 1) & (radial < 0.6) & (size[1] == 0)
-            return np.where(rim[:, None], np.array([0.45, 0.45, 0.47], np.float32), base[None]), 0.0
-        if material == Material.SKIN:
-            hair = (loc[:, 2] > 0.15 * size[2]) | (loc[:, 0] < -0.35 * size[0])
-            return np.where(
-                hair[:, None], np.array([0.12, 0.08, 0.05], np.float32), base[None]
-            ), 0.0
-        return np.broadcast_to(base[None], loc.shape), 0.0
+    material: int
+    local: np.ndarray
+    face: np.ndarray
+    point: np.ndarray
+    base: np.ndarray
+    size: np.ndarray
+    params: np.ndarray
 
-    def _facade(self, k: int, loc, face, size, base) -> np.ndarray:
-        """A grid of windows (spacing, storey height and tint per building), plinth and roof."""
-        p = self.params[k]
-        height = loc[:, 2] + size[2]
-        along = np.where(face == 0, loc[:, 1] + size[1], loc[:, 0] + size[0])
-        spacing, storey, half_w = 2.2 + 1.2 * p[0], 2.8 + 0.5 * p[1], 0.18 + 0.1 * p[2]
-        a, b = _frac(along / spacing), _frac(height / storey)
-        wall = face != 2
-        inside = (height > 1.0) & (height < 2 * size[2] - 0.6) & wall
-        window = (np.abs(a - 0.5) < half_w) & (b > 0.3) & (b < 0.78) & inside
-        frame = (np.abs(a - 0.5) < half_w + 0.03) & (b > 0.27) & (b < 0.81) & inside & ~window
-        colour = np.repeat(base[None], len(loc), axis=0)
-        colour[(height < 0.5) & wall] *= 0.7
-        colour[frame] = 0.85
-        glass = np.array([0.14 + 0.08 * p[3], 0.17 + 0.06 * p[3], 0.22 + 0.05 * p[3]], np.float32)
-        colour[window] = glass[None] + (0.08 + 0.18 * b[window])[:, None]
-        colour[~wall] = np.array([0.34, 0.2, 0.16], np.float32)
-        return colour
 
-    @staticmethod
-    def _body(loc, face, size, base) -> np.ndarray:
-        """Paint with head- and tail-lights, grille, number plates and darker sills."""
-        y, z = loc[:, 1] / size[1], loc[:, 2] / size[2]
-        colour = np.repeat(base[None], len(loc), axis=0)
-        end = face == 0
-        front, back = end & (loc[:, 0] > 0), end & (loc[:, 0] < 0)
-        lamp = (np.abs(y) > 0.55) & (np.abs(y) < 0.92) & (z > 0.2) & (z < 0.75)
-        colour[front & lamp] = (0.92, 0.92, 0.88)
-        colour[back & lamp] = (0.7, 0.05, 0.04)
-        grille = front & (np.abs(y) < 0.45) & (z > -0.2) & (z < 0.45)
-        colour[grille] *= 0.35
-        colour[end & (np.abs(y) < 0.22) & (z > -0.55) & (z < -0.1)] = (0.9, 0.9, 0.86)
-        colour[(face != 2) & (z < -0.7)] *= 0.55
-        return colour
+def texture_params(scene: Scene) -> np.ndarray:
+    """(P, 4) float32 per-primitive random numbers of the textures (from the texture seed)."""
+    rng = np.random.default_rng([scene.texture_seed, 7])
+    return rng.random((len(scene.prims), 4)).astype(np.float32)
 
-    @staticmethod
-    def _cabin(loc, face, size, base) -> tuple[np.ndarray, np.ndarray]:
-        """Glass with pillars between the windows and a painted roof."""
-        x, y, z = loc[:, 0] / size[0], loc[:, 1] / size[1], loc[:, 2] / size[2]
-        colour = np.repeat(base[None], len(loc), axis=0)
-        side_glass = (face == 1) & (z < 0.8) & (np.abs(x) < 0.9) & (np.abs(x) > 0.05)
-        end_glass = (face == 0) & (z < 0.8) & (z > -0.85) & (np.abs(y) < 0.88)
-        glass = side_glass | end_glass
-        colour[glass] = np.array([0.08, 0.1, 0.13], np.float32) + (0.06 * (z[glass] + 1))[:, None]
-        return colour, np.where(glass, 0.6, 0.35).astype(np.float32)
+
+def primitive_albedo(
+    scene: Scene, noise: NoiseBank, chunk: SurfaceChunk, params: np.ndarray
+) -> tuple[np.ndarray, np.ndarray | float]:
+    """Albedo ``(n, 3)`` and specular weight (``(n,)`` or a scalar) of a chunk of primitive
+    pixels (all of one material)."""
+    prims = scene.prims
+    rows = MaterialRows(
+        material=chunk.material,
+        local=chunk.local,
+        face=chunk.face,
+        point=chunk.point,
+        base=np.take(prims.color, chunk.prim, axis=0),
+        size=np.take(prims.size.astype(np.float32), chunk.prim, axis=0),
+        params=np.take(params, chunk.prim, axis=0),
+    )
+    return _albedo(rows, scene, noise)
+
+
+def _albedo(mat: MaterialRows, scene: Scene, noise: NoiseBank):
+    material, loc, face, base, size = mat.material, mat.local, mat.face, mat.base, mat.size
+    if material in _NOISY:
+        amp, scale = _NOISY[material]
+        n = noise.sample(noise.fine, (loc[:, 0] + loc[:, 1]) * scale + 64, loc[:, 2] * scale + 64)
+        base *= (1.0 + amp * n)[:, None]
+        return base, 0.0
+    if material == Material.PAVEMENT:
+        s, d = scene.frame.to_road(mat.point[:, 0], mat.point[:, 1])
+        tile = (np.minimum(_frac(s / 0.4), _frac(d / 0.4)) < 0.06) & (face == 2)
+        grey = base[:, 0] * (1.0 + 0.04 * noise.sample(noise.fine, s * 30.0, d * 30.0)) - 0.1 * tile
+        return grey[:, None] * np.array([1.0, 0.98, 0.95], np.float32), 0.0
+    if material == Material.FACADE:
+        return _facade(mat), 0.0
+    if material == Material.CAR_BODY:
+        return _body(loc, face, size, base), 0.35
+    if material == Material.CAR_GLASS:
+        return _cabin(loc, face, size, base)
+    if material == Material.TYRE:
+        radial = np.hypot(loc[:, 0], loc[:, 1]) / np.maximum(size[:, 0], 1e-6)
+        rim = (face == 1) & (radial < 0.6) & (size[:, 1] == 0)
+        base[rim] = (0.45, 0.45, 0.47)
+        return base, 0.0
+    if material == Material.SKIN:
+        hair = (loc[:, 2] > 0.15 * size[:, 2]) | (loc[:, 0] < -0.35 * size[:, 0])
+        base[hair] = (0.12, 0.08, 0.05)
+        return base, 0.0
+    return base, 0.0
+
+
+def _facade(mat: MaterialRows) -> np.ndarray:
+    """A grid of windows (spacing, storey height and tint per building), plinth and roof."""
+    loc, face, size, p, colour = mat.local, mat.face, mat.size, mat.params, mat.base
+    height = loc[:, 2] + size[:, 2]
+    along = np.where(face == 0, loc[:, 1] + size[:, 1], loc[:, 0] + size[:, 0])
+    spacing, storey = 2.2 + 1.2 * p[:, 0], 2.8 + 0.5 * p[:, 1]
+    half_w = 0.18 + 0.1 * p[:, 2]
+    a, b = _frac(along / spacing), _frac(height / storey)
+    wall = face != 2
+    inside = (height > 1.0) & (height < 2 * size[:, 2] - 0.6) & wall
+    off = np.abs(a - 0.5)
+    window = (off < half_w) & (b > 0.3) & (b < 0.78) & inside
+    frame = (off < half_w + 0.03) & (b > 0.27) & (b < 0.81) & inside & ~window
+    colour[(height < 0.5) & wall] *= 0.7
+    colour[frame] = 0.85
+    tint = p[window, 3]
+    glass = np.stack([0.14 + 0.08 * tint, 0.17 + 0.06 * tint, 0.22 + 0.05 * tint], axis=1)
+    colour[window] = glass + (0.08 + 0.18 * b[window])[:, None]
+    colour[~wall] = (0.34, 0.2, 0.16)
+    return colour
+
+
+def _body(loc, face, size, colour) -> np.ndarray:
+    """Paint with head- and tail-lights, grille, number plates and darker sills."""
+    y, z = loc[:, 1] / size[:, 1], loc[:, 2] / size[:, 2]
+    end = face == 0
+    front, back = end & (loc[:, 0] > 0), end & (loc[:, 0] < 0)
+    lamp = (np.abs(y) > 0.55) & (np.abs(y) < 0.92) & (z > 0.2) & (z < 0.75)
+    colour[front & lamp] = (0.92, 0.92, 0.88)
+    colour[back & lamp] = (0.7, 0.05, 0.04)
+    grille = front & (np.abs(y) < 0.45) & (z > -0.2) & (z < 0.45)
+    colour[grille] *= 0.35
+    colour[end & (np.abs(y) < 0.22) & (z > -0.55) & (z < -0.1)] = (0.9, 0.9, 0.86)
+    colour[(face != 2) & (z < -0.7)] *= 0.55
+    return colour
+
+
+def _cabin(loc, face, size, colour) -> tuple[np.ndarray, np.ndarray]:
+    """Glass with pillars between the windows and a painted roof."""
+    x, y, z = loc[:, 0] / size[:, 0], loc[:, 1] / size[:, 1], loc[:, 2] / size[:, 2]
+    side_glass = (face == 1) & (z < 0.8) & (np.abs(x) < 0.9) & (np.abs(x) > 0.05)
+    end_glass = (face == 0) & (z < 0.8) & (z > -0.85) & (np.abs(y) < 0.88)
+    glass = side_glass | end_glass
+    colour[glass] = np.array([0.08, 0.1, 0.13], np.float32) + (0.06 * (z[glass] + 1))[:, None]
+    return colour, np.where(glass, 0.6, 0.35).astype(np.float32)

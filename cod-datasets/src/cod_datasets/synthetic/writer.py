@@ -26,19 +26,27 @@ from cod_datasets.synthetic.scene import SceneOptions, build_scene
 
 GENERATOR_VERSION = "1"
 FORMATS = ("kitti", "dair-v2x-i")
-#: Fast PNG encoding: zlib level 1, Huffman coding only, the "sub" filter on every row (the
-#: sensor noise leaves little for slower settings to find: about 5 % larger files, 2x faster).
-_PNG = [
-    cv2.IMWRITE_PNG_COMPRESSION,
-    1,
-    cv2.IMWRITE_PNG_STRATEGY,
-    cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY,
-    *(
-        (cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB)
-        if hasattr(cv2, "IMWRITE_PNG_FILTER")
-        else ()
-    ),
-]
+
+
+def png_params(level: int) -> list[int]:
+    """OpenCV PNG options for zlib ``level`` 0–9.
+
+    0 (the default of the generator) stores the image without compression: 1.4 MB per KITTI
+    frame, written in about 1 ms. 1–9 compress with Huffman coding only and the "sub" filter
+    (the sensor noise leaves little for slower settings to find): about 0.8 MB, 12 ms at level 1.
+    """
+    if not 0 <= int(level) <= 9:
+        raise ValueError(f"png_level must be 0..9, got {level}")
+    if int(level) == 0:
+        return [cv2.IMWRITE_PNG_COMPRESSION, 0, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE]
+    return [
+        cv2.IMWRITE_PNG_COMPRESSION,
+        int(level),
+        cv2.IMWRITE_PNG_STRATEGY,
+        cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY,
+        cv2.IMWRITE_PNG_FILTER,
+        cv2.IMWRITE_PNG_FILTER_SUB,
+    ]
 
 
 def frame_rng(seed: int, index: int) -> np.random.Generator:
@@ -86,11 +94,12 @@ def write_kitti_frame(
     options: SceneOptions,
     rng: np.random.Generator,
     labelled: bool,
+    png_level: int = 0,
 ) -> None:
     """Write one KITTI-format frame under ``root`` (``training`` or ``testing`` folder)."""
     _, scan, render, labels = render_frame(rig, options, rng, LabelRules())
     atomic_write_bytes(root / "velodyne" / f"{frame_id}.bin", scan.points.astype("<f4").tobytes())
-    ok, png = cv2.imencode(".png", render.image[..., ::-1], _PNG)
+    ok, png = cv2.imencode(".png", render.image[..., ::-1], png_params(png_level))
     if not ok:  # pragma: no cover - OpenCV failure
         raise RuntimeError(f"could not encode the image of frame {frame_id}")
     atomic_write_bytes(root / "image_2" / f"{frame_id}.png", png.tobytes())
@@ -106,6 +115,7 @@ def write_synthetic_dataset(
     frames: int,
     seed: int,
     split: Mapping[str, int] | None = None,
+    png_level: int = 0,
     **scene_options: object,
 ) -> Path:
     """Generate ``frames`` frames and write them in ``format``; returns the dataset root.
@@ -117,15 +127,19 @@ def write_synthetic_dataset(
         seed: the same seed gives byte-identical files.
         split: frames per split in id order, e.g. ``{"train": 8, "val": 2}``; a ``"test"`` split
             of a KITTI dataset goes to ``testing/`` without labels. Default: 80 % train, rest val.
+        png_level: zlib level of the KITTI PNG images (:func:`png_params`; 0: not compressed).
         scene_options: :class:`SceneOptions` fields and :class:`PlacementCounts` fields
             (``cars=(2, 6)``, ``pedestrians=(0, 3)``, ``cross_prob=0.5``, ...); DAIR also takes
             ``calibration_error_deg`` and ``calibration_error_m``.
     """
     if format not in FORMATS:
         raise ValueError(f"unknown synthetic format {format!r}; choose one of {', '.join(FORMATS)}")
+    png_params(png_level)  # raises on a bad level before anything is written
     out = Path(out_dir)
     splits = resolve_split(frames, split)
     if format == "dair-v2x-i":
+        if png_level:
+            raise ValueError("png_level applies to the KITTI format (DAIR images are JPEG)")
         from cod_datasets.synthetic.dair_writer import write_dair_dataset
 
         return write_dair_dataset(out=out, frames=frames, seed=seed, splits=splits, **scene_options)
@@ -141,6 +155,7 @@ def write_synthetic_dataset(
                 options=options,
                 rng=frame_rng(seed, index),
                 labelled=name != "test",
+                png_level=png_level,
             )
     for name, indices in splits.items():
         atomic_write_text(out / "ImageSets" / f"{name}.txt", "".join(f"{i:06d}\n" for i in indices))
@@ -151,6 +166,7 @@ def write_synthetic_dataset(
             "frames": frames,
             "seed": seed,
             "split": {k: len(v) for k, v in splits.items()},
+            "png_level": int(png_level),
             "scene_options": _jsonable(scene_options),
         },
     )
