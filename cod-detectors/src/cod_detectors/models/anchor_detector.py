@@ -27,18 +27,7 @@ from cod_core.structures import Batch
 from cod_detectors.models.anchor_head import AnchorHeadSingle, anchor_configs_for
 from cod_detectors.ops.voxelize import batch_hard_voxelize, grid_size
 
-__all__ = ["AnchorDetector3D", "merge_preset"]
-
-
-def merge_preset(preset: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
-    """A deep copy of ``preset`` with ``overrides`` merged in (nested tables merged key by key)."""
-    out = copy.deepcopy(dict(preset))
-    for key, value in overrides.items():
-        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
-            out[key] = merge_preset(out[key], value)
-        else:
-            out[key] = copy.deepcopy(value)
-    return out
+__all__ = ["AnchorDetector3D"]
 
 
 def _require(config: Mapping[str, Any], key: str, model: str) -> Any:

@@ -26,58 +26,28 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from cod_detectors.ops.sparse import (
-    SparseConv3d,
-    SparseConvTensor,
-    SparseModule,
-    SparseSequential,
-    SubMConv3d,
-)
+from cod_detectors.models.sparse_blocks import backbone8x_output_shape, sparse_conv_block
+from cod_detectors.ops.sparse import SparseConvTensor, SparseSequential
 
-__all__ = ["SparseStage", "VoxelBackBone8x", "sparse_block"]
+__all__ = ["VoxelBackBone8x"]
 
 
-class SparseStage(SparseSequential, SparseModule):
-    """A :class:`SparseSequential` that may itself sit inside a ``SparseSequential``."""
+def _subm(in_channels: int, out_channels: int, indice_key: str) -> SparseSequential:
+    return sparse_conv_block(in_channels, out_channels, ndim=3, kind="subm", indice_key=indice_key)
 
 
-def _bn(channels: int) -> nn.BatchNorm1d:
-    return nn.BatchNorm1d(channels, eps=1e-3, momentum=0.01)
-
-
-def sparse_block(
-    in_channels: int,
-    out_channels: int,
-    kernel_size: int | Sequence[int] = 3,
-    *,
-    kind: str = "subm",
-    stride: int | Sequence[int] = 1,
-    padding: int | Sequence[int] = 0,
-    indice_key: str | None = None,
-) -> SparseStage:
-    """A sparse conv (``kind`` ``"subm"`` or ``"spconv"``) without bias, BatchNorm1d and ReLU."""
-    if kind == "subm":
-        conv = SubMConv3d(
-            in_channels,
-            out_channels,
-            kernel_size,
-            padding=padding,
-            bias=False,
-            indice_key=indice_key,
-        )
-    elif kind == "spconv":
-        conv = SparseConv3d(
-            in_channels,
-            out_channels,
-            kernel_size,
-            stride=stride,
-            padding=padding,
-            bias=False,
-            indice_key=indice_key,
-        )
-    else:
-        raise ValueError(f"sparse_block: kind must be 'subm' or 'spconv', got {kind!r}")
-    return SparseStage(conv, _bn(out_channels), nn.ReLU())
+def _down(
+    in_channels: int, out_channels: int, indice_key: str, padding: int | Sequence[int] = 1
+) -> SparseSequential:
+    return sparse_conv_block(
+        in_channels,
+        out_channels,
+        ndim=3,
+        kind="regular",
+        stride=2,
+        padding=padding,
+        indice_key=indice_key,
+    )
 
 
 class VoxelBackBone8x(nn.Module):
@@ -97,37 +67,34 @@ class VoxelBackBone8x(nn.Module):
         c1, c2, c3, c4 = (int(c) for c in channels)
         gx, gy, gz = (int(g) for g in grid_size)
         self.sparse_shape = [gz + 1, gy, gx]
-        self.conv_input = sparse_block(input_channels, c1, 3, padding=1, indice_key="subm1")
-        self.conv1 = SparseStage(sparse_block(c1, c1, 3, padding=1, indice_key="subm1"))
-        self.conv2 = SparseStage(
-            sparse_block(c1, c2, 3, kind="spconv", stride=2, padding=1, indice_key="spconv2"),
-            sparse_block(c2, c2, 3, padding=1, indice_key="subm2"),
-            sparse_block(c2, c2, 3, padding=1, indice_key="subm2"),
+        self.conv_input = _subm(input_channels, c1, "subm1")
+        self.conv1 = SparseSequential(_subm(c1, c1, "subm1"))
+        self.conv2 = SparseSequential(
+            _down(c1, c2, "spconv2"), _subm(c2, c2, "subm2"), _subm(c2, c2, "subm2")
         )
-        self.conv3 = SparseStage(
-            sparse_block(c2, c3, 3, kind="spconv", stride=2, padding=1, indice_key="spconv3"),
-            sparse_block(c3, c3, 3, padding=1, indice_key="subm3"),
-            sparse_block(c3, c3, 3, padding=1, indice_key="subm3"),
+        self.conv3 = SparseSequential(
+            _down(c2, c3, "spconv3"), _subm(c3, c3, "subm3"), _subm(c3, c3, "subm3")
         )
-        self.conv4 = SparseStage(
-            sparse_block(
-                c3, c4, 3, kind="spconv", stride=2, padding=(0, 1, 1), indice_key="spconv4"
-            ),
-            sparse_block(c4, c4, 3, padding=1, indice_key="subm4"),
-            sparse_block(c4, c4, 3, padding=1, indice_key="subm4"),
+        self.conv4 = SparseSequential(
+            _down(c3, c4, "spconv4", padding=(0, 1, 1)),
+            _subm(c4, c4, "subm4"),
+            _subm(c4, c4, "subm4"),
         )
-        self.conv_out = sparse_block(
-            c4, out_channels, (3, 1, 1), kind="spconv", stride=(2, 1, 1), indice_key="spconv_down2"
+        self.conv_out = sparse_conv_block(
+            c4,
+            out_channels,
+            ndim=3,
+            kind="regular",
+            kernel_size=(3, 1, 1),
+            stride=(2, 1, 1),
+            padding=0,
+            indice_key="spconv_down2",
         )
         self.out_channels = int(out_channels)
 
     def output_depth(self) -> int:
         """Number of z cells left after the backbone (the height that HeightCompression folds)."""
-        d = self.sparse_shape[0]
-        d = (d + 2 - 3) // 2 + 1  # conv2
-        d = (d + 2 - 3) // 2 + 1  # conv3
-        d = (d - 3) // 2 + 1  # conv4, no z padding
-        return (d - 3) // 2 + 1  # conv_out
+        return backbone8x_output_shape(self.sparse_shape)[0]
 
     def forward_stages(
         self, voxel_features: torch.Tensor, coords: torch.Tensor, batch_size: int

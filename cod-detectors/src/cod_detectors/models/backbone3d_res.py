@@ -20,91 +20,18 @@ ReLU between them, the input added before the last ReLU.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from functools import partial
 
 import torch
 from torch import nn
 
-from cod_detectors.ops.sparse import (
-    SparseConv2d,
-    SparseConv3d,
-    SparseConvTensor,
-    SparseModule,
-    SparseSequential,
-    SubMConv2d,
-    SubMConv3d,
+from cod_detectors.models.sparse_blocks import (
+    SparseBasicBlock,
+    backbone8x_output_shape,
+    sparse_conv_block,
 )
+from cod_detectors.ops.sparse import SparseConvTensor, SparseSequential
 
-#: BatchNorm of the sparse backbones (OpenPCDet's ``eps=1e-3, momentum=0.01``).
-SparseBatchNorm = partial(nn.BatchNorm1d, eps=1e-3, momentum=0.01)
-
-
-def _norm_features(norm: nn.Module, x: SparseConvTensor) -> SparseConvTensor:
-    if x.features.shape[0] == 0:
-        return x
-    return x.replace_feature(norm(x.features))
-
-
-def sparse_conv_block(
-    in_channels: int,
-    out_channels: int,
-    *,
-    ndim: int,
-    kind: str,
-    indice_key: str,
-    kernel_size: int | Sequence[int] = 3,
-    stride: int | Sequence[int] = 1,
-    padding: int | Sequence[int] = 1,
-) -> SparseSequential:
-    """Sparse conv (``kind`` ``"subm"`` or ``"regular"``, no bias) + BN + ReLU."""
-    if kind == "subm":
-        conv_cls = SubMConv3d if ndim == 3 else SubMConv2d
-        conv = conv_cls(
-            in_channels,
-            out_channels,
-            kernel_size,
-            padding=padding,
-            bias=False,
-            indice_key=indice_key,
-        )
-    elif kind == "regular":
-        conv_cls = SparseConv3d if ndim == 3 else SparseConv2d
-        conv = conv_cls(
-            in_channels,
-            out_channels,
-            kernel_size,
-            stride=stride,
-            padding=padding,
-            bias=False,
-            indice_key=indice_key,
-        )
-    else:
-        raise ValueError(f"sparse_conv_block: kind must be 'subm' or 'regular', got {kind!r}")
-    return SparseSequential(conv, SparseBatchNorm(out_channels), nn.ReLU())
-
-
-class SparseBasicBlock(SparseModule):
-    """Residual block of two submanifold 3×3(×3) convs on a 2D or 3D sparse tensor.
-
-    ``out = relu(bn2(conv2(relu(bn1(conv1(x))))) + x)``; sites and channels are unchanged.
-    """
-
-    def __init__(self, *, channels: int, ndim: int, indice_key: str) -> None:
-        super().__init__()
-        if ndim not in (2, 3):
-            raise ValueError(f"SparseBasicBlock: ndim must be 2 or 3, got {ndim}")
-        conv_cls = SubMConv3d if ndim == 3 else SubMConv2d
-        self.conv1 = conv_cls(channels, channels, 3, padding=1, bias=True, indice_key=indice_key)
-        self.bn1 = SparseBatchNorm(channels)
-        self.conv2 = conv_cls(channels, channels, 3, padding=1, bias=True, indice_key=indice_key)
-        self.bn2 = SparseBatchNorm(channels)
-        self.relu = nn.ReLU()
-
-    def forward(self, x: SparseConvTensor) -> SparseConvTensor:
-        out = _norm_features(self.bn1, self.conv1(x))
-        out = out.replace_feature(self.relu(out.features))
-        out = _norm_features(self.bn2, self.conv2(out))
-        return out.replace_feature(self.relu(out.features + x.features))
+__all__ = ["SparseBasicBlock", "VoxelResBackBone8x"]
 
 
 class VoxelResBackBone8x(nn.Module):
@@ -133,10 +60,8 @@ class VoxelResBackBone8x(nn.Module):
         gx, gy, gz = (int(g) for g in grid_size)
         self.sparse_shape = [gz + 1, gy, gx]
         c1, c2, c3, c4 = (int(c) for c in channels)
-        self.conv_input = SparseSequential(
-            SubMConv3d(in_channels, c1, 3, padding=1, bias=False, indice_key="subm1"),
-            SparseBatchNorm(c1),
-            nn.ReLU(),
+        self.conv_input = sparse_conv_block(
+            in_channels, c1, ndim=3, kind="subm", indice_key="subm1"
         )
         self.conv1 = SparseSequential(
             SparseBasicBlock(channels=c1, ndim=3, indice_key="res1"),
@@ -162,18 +87,15 @@ class VoxelResBackBone8x(nn.Module):
                 )
             )
         self.conv2, self.conv3, self.conv4 = stages
-        self.conv_out = SparseSequential(
-            SparseConv3d(
-                c4,
-                out_channels,
-                (3, 1, 1),
-                stride=(2, 1, 1),
-                padding=0,
-                bias=False,
-                indice_key="spconv_down2",
-            ),
-            SparseBatchNorm(out_channels),
-            nn.ReLU(),
+        self.conv_out = sparse_conv_block(
+            c4,
+            out_channels,
+            ndim=3,
+            kind="regular",
+            kernel_size=(3, 1, 1),
+            stride=(2, 1, 1),
+            padding=0,
+            indice_key="spconv_down2",
         )
         self.out_channels = int(out_channels)
         if min(self.output_spatial_shape()) < 1:
@@ -184,12 +106,7 @@ class VoxelResBackBone8x(nn.Module):
 
     def output_spatial_shape(self) -> list[int]:
         """``[D, H, W]`` of the output grid (spconv's output-size rule per stage)."""
-        d, h, w = self.sparse_shape
-        for pad in (1, 1, 0):  # conv2, conv3, conv4 (z padding)
-            d = (d + 2 * pad - 3) // 2 + 1
-            h, w = (h - 1) // 2 + 1, (w - 1) // 2 + 1
-        d = (d - 3) // 2 + 1
-        return [d, h, w]
+        return backbone8x_output_shape(self.sparse_shape)
 
     def forward(
         self, voxel_features: torch.Tensor, voxel_coords: torch.Tensor, batch_size: int

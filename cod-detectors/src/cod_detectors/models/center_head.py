@@ -22,9 +22,8 @@ NMS, or both (OpenPCDet's KITTI setting) can be chosen.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -290,16 +289,3 @@ def set_batch_norm_momentum(module: nn.Module, momentum: float | None) -> None:
     for m in module.modules():
         if isinstance(m, nn.modules.batchnorm._BatchNorm):
             m.momentum = float(momentum)
-
-
-def merge_preset(preset: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
-    """``preset`` with ``overrides`` applied; nested tables (``head``, ``decode``) merge by key."""
-    merged: dict[str, Any] = {
-        k: dict(v) if isinstance(v, Mapping) else v for k, v in preset.items()
-    }
-    for key, value in overrides.items():
-        if isinstance(value, Mapping) and isinstance(merged.get(key), Mapping):
-            merged[key] = {**merged[key], **value}
-        else:
-            merged[key] = value
-    return merged

@@ -14,21 +14,18 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import torch
-from torch import nn
 
-from cod_core.detector import Detector3DOutput
 from cod_core.plugins.specs import DetectorSpec
-from cod_core.structures.batch import Batch
 from cod_detectors.models.backbone3d_res import VoxelResBackBone8x
 from cod_detectors.models.bev_backbone import BaseBEVBackbone
+from cod_detectors.models.center_detector import CenterDetector3D
 from cod_detectors.models.center_head import (
     CenterDecodeConfig,
     CenterHead,
-    center_detector_output,
-    merge_preset,
     set_batch_norm_momentum,
 )
 from cod_detectors.models.height_compression import HeightCompression
+from cod_detectors.models.preset_config import preset_config
 from cod_detectors.models.vfe import MeanVFE
 from cod_detectors.ops.center_coder import CenterBoxCoder
 from cod_detectors.ops.voxelize import batch_hard_voxelize, grid_size
@@ -37,7 +34,7 @@ from cod_detectors.presets import load_presets
 NAME = "centerpoint"
 
 
-class CenterPoint(nn.Module):
+class CenterPoint(CenterDetector3D):
     """CenterPoint on voxels; every constructor option is a preset key (``presets/centerpoint.toml``).
 
     Args:
@@ -57,6 +54,8 @@ class CenterPoint(nn.Module):
         bn_momentum: if given, the running-statistics momentum of every BatchNorm layer
             (the published plan keeps its own: 0.01 in the backbones, 0.1 in the head).
     """
+
+    model_name = "CenterPoint"
 
     def __init__(
         self,
@@ -139,28 +138,10 @@ class CenterPoint(nn.Module):
         sparse = self.backbone3d(features, coords, len(points))
         return self.bev_backbone(self.height_compression(sparse)), occupied.tolist()
 
-    def forward(self, batch: Batch) -> Detector3DOutput:
-        device = self.head.code_weights.device
-        points = [_check_points(p, i).to(device) for i, p in enumerate(batch.points)]
-        features, occupied = self.bev_features(points)
-        return center_detector_output(self.head, features, batch.targets, occupied)
-
-
-def _check_points(points: torch.Tensor, index: int) -> torch.Tensor:
-    if not isinstance(points, torch.Tensor) or points.dim() != 2 or points.shape[1] != 4:
-        shape = tuple(points.shape) if isinstance(points, torch.Tensor) else type(points)
-        raise ValueError(f"CenterPoint: batch.points[{index}] must be (N, 4), got {shape}")
-    return points.float()
-
 
 def build(preset: str, class_names: Sequence[str], **overrides: Any) -> CenterPoint:
     """CenterPoint from the named preset of ``presets/centerpoint.toml`` and overrides."""
-    presets = load_presets(NAME)
-    if preset not in presets:
-        raise KeyError(
-            f"centerpoint has no preset {preset!r}; presets: {', '.join(sorted(presets))}"
-        )
-    options = merge_preset(presets[preset], overrides)
+    options = preset_config(NAME, preset, overrides)
     options.pop("class_names", None)
     try:
         return CenterPoint(class_names=class_names, **options)

@@ -18,17 +18,15 @@ from typing import Any
 import torch
 from torch import nn
 
-from cod_core.detector import Detector3DOutput
 from cod_core.plugins.specs import DetectorSpec
-from cod_core.structures.batch import Batch
+from cod_detectors.models.center_detector import CenterDetector3D
 from cod_detectors.models.center_head import (
     CenterDecodeConfig,
     CenterHead,
-    center_detector_output,
-    merge_preset,
     set_batch_norm_momentum,
 )
 from cod_detectors.models.dynamic_pillar_encoder import DynamicPillarEncoder
+from cod_detectors.models.preset_config import preset_config
 from cod_detectors.models.sparse_backbone2d import PillarSparseBackbone2d, dense_conv_block
 from cod_detectors.ops.center_coder import CenterBoxCoder
 from cod_detectors.presets import load_presets
@@ -79,7 +77,7 @@ class PillarNetNeck(nn.Module):
         return self.fuse(up)
 
 
-class PillarNet(nn.Module):
+class PillarNet(CenterDetector3D):
     """PillarNet; every constructor option is a preset key (``presets/pillarnet.toml``).
 
     Args:
@@ -95,6 +93,8 @@ class PillarNet(nn.Module):
         bn_momentum: if given, the running-statistics momentum of every BatchNorm layer
             (the published plan keeps its own: 0.01 in the backbones, 0.1 in the head).
     """
+
+    model_name = "PillarNet"
 
     feature_map_stride = 8
 
@@ -156,26 +156,10 @@ class PillarNet(nn.Module):
         x_conv4, x_conv5 = self.backbone(features, coords, len(points))
         return self.neck(x_conv4, x_conv5), occupied.tolist()
 
-    def forward(self, batch: Batch) -> Detector3DOutput:
-        device = self.head.code_weights.device
-        points = [_check_points(p, i).to(device) for i, p in enumerate(batch.points)]
-        features, occupied = self.bev_features(points)
-        return center_detector_output(self.head, features, batch.targets, occupied)
-
-
-def _check_points(points: torch.Tensor, index: int) -> torch.Tensor:
-    if not isinstance(points, torch.Tensor) or points.dim() != 2 or points.shape[1] != 4:
-        shape = tuple(points.shape) if isinstance(points, torch.Tensor) else type(points)
-        raise ValueError(f"PillarNet: batch.points[{index}] must be (N, 4), got {shape}")
-    return points.float()
-
 
 def build(preset: str, class_names: Sequence[str], **overrides: Any) -> PillarNet:
     """PillarNet from the named preset of ``presets/pillarnet.toml`` and overrides."""
-    presets = load_presets(NAME)
-    if preset not in presets:
-        raise KeyError(f"pillarnet has no preset {preset!r}; presets: {', '.join(sorted(presets))}")
-    options = merge_preset(presets[preset], overrides)
+    options = preset_config(NAME, preset, overrides)
     options.pop("class_names", None)
     try:
         return PillarNet(class_names=class_names, **options)

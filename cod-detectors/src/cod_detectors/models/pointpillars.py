@@ -13,9 +13,10 @@ from typing import Any
 import torch
 
 from cod_core.plugins.specs import DetectorSpec
-from cod_detectors.models.anchor_detector import AnchorDetector3D, merge_preset
+from cod_detectors.models.anchor_detector import AnchorDetector3D
 from cod_detectors.models.bev_backbone import BaseBEVBackbone
 from cod_detectors.models.pillar_scatter import PointPillarsScatter
+from cod_detectors.models.preset_config import preset_config
 from cod_detectors.models.vfe import PillarVFE
 from cod_detectors.presets import load_presets
 
@@ -57,12 +58,9 @@ class PointPillars(AnchorDetector3D):
 
 def build(preset: str, class_names: Sequence[str], **overrides: Any) -> PointPillars:
     """PointPillars from preset ``preset`` with ``overrides`` merged into its table."""
-    presets = load_presets("pointpillars")
-    if preset not in presets:
-        raise KeyError(
-            f"pointpillars has no preset {preset!r}; presets: {', '.join(sorted(presets))}"
-        )
-    return PointPillars(config=merge_preset(presets[preset], overrides), class_names=class_names)
+    return PointPillars(
+        config=preset_config("pointpillars", preset, overrides), class_names=class_names
+    )
 
 
 def detector_spec() -> DetectorSpec:

@@ -13,10 +13,11 @@ from typing import Any
 import torch
 
 from cod_core.plugins.specs import DetectorSpec
-from cod_detectors.models.anchor_detector import AnchorDetector3D, merge_preset
+from cod_detectors.models.anchor_detector import AnchorDetector3D
 from cod_detectors.models.backbone3d import VoxelBackBone8x
 from cod_detectors.models.bev_backbone import BaseBEVBackbone
 from cod_detectors.models.height_compression import HeightCompression
+from cod_detectors.models.preset_config import preset_config
 from cod_detectors.models.vfe import MeanVFE
 from cod_detectors.presets import load_presets
 
@@ -60,10 +61,7 @@ class SECOND(AnchorDetector3D):
 
 def build(preset: str, class_names: Sequence[str], **overrides: Any) -> SECOND:
     """SECOND from preset ``preset`` with ``overrides`` merged into its table."""
-    presets = load_presets("second")
-    if preset not in presets:
-        raise KeyError(f"second has no preset {preset!r}; presets: {', '.join(sorted(presets))}")
-    return SECOND(config=merge_preset(presets[preset], overrides), class_names=class_names)
+    return SECOND(config=preset_config("second", preset, overrides), class_names=class_names)
 
 
 def detector_spec() -> DetectorSpec:

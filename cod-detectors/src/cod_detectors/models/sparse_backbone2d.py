@@ -22,7 +22,7 @@ from functools import partial
 import torch
 from torch import nn
 
-from cod_detectors.models.backbone3d_res import sparse_conv_block
+from cod_detectors.models.sparse_blocks import sparse_conv_block
 from cod_detectors.ops.sparse import SparseConvTensor, SparseSequential
 
 DenseBatchNorm = partial(nn.BatchNorm2d, eps=1e-3, momentum=0.01)
