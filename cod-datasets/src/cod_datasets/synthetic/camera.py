@@ -12,6 +12,7 @@ pass over the whole image.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -26,7 +27,7 @@ from cod_datasets.synthetic.raycast import (
 )
 from cod_datasets.synthetic.rigs import SensorRig
 from cod_datasets.synthetic.scene import Scene
-from cod_datasets.synthetic.shadows import GroundShadows, ground_shadows
+from cod_datasets.synthetic.shadows import GroundShadows, ground_shadows, raster_shape
 from cod_datasets.synthetic.sky import sky_colour
 from cod_datasets.synthetic.surface import CHUNK_ROWS, SurfaceChunk, primitive_surfaces
 from cod_datasets.synthetic.textures import (
@@ -90,10 +91,43 @@ def _cast_scene(scene: Scene, rig: SensorRig) -> tuple[HitBuffer, list[ObjectMas
     return buf, masks
 
 
+def _shadow_extent(rig: SensorRig) -> tuple[tuple[float, float, float, float], float]:
+    """Extent ``(x_min, x_max, y_min, y_max)`` and cell size of the shadow rasters of ``rig``."""
+    if rig.lidar_origin[2] > 1.0:  # a pole: a longer and wider view
+        return (-5.0, 220.0, -90.0, 90.0), 0.2
+    return (-5.0, 110.0, -45.0, 45.0), 0.1
+
+
 def _shadows(scene: Scene, rig: SensorRig) -> GroundShadows:
-    pole = rig.lidar_origin[2] > 1.0
-    extent = (-5.0, 220.0, -90.0, 90.0) if pole else (-5.0, 110.0, -45.0, 45.0)
-    return ground_shadows(scene, rig.ground_z, extent, 0.2 if pole else 0.1)
+    extent, res = _shadow_extent(rig)
+    return ground_shadows(scene, rig.ground_z, extent, res)
+
+
+@dataclass(frozen=True, kw_only=True)
+class GroundPixels:
+    """Per camera ray (flat), what its ground hit is for every frame of a rig: ``x, y`` (rig
+    frame), ``distance`` (metres) and ``cell`` (its cell of the shadow rasters)."""
+
+    x: np.ndarray
+    y: np.ndarray
+    distance: np.ndarray
+    cell: np.ndarray
+
+
+@lru_cache(maxsize=4)
+def ground_pixels(rig: SensorRig) -> GroundPixels:
+    """The :class:`GroundPixels` of ``rig``'s camera (cached per rig)."""
+    grid = rig.camera_rays
+    t = np.where(np.isfinite(grid.ground_t), grid.ground_t, 0.0).reshape(-1)
+    x = (grid.origin[0] + t * grid.planes[0].reshape(-1)).astype(np.float32)
+    y = (grid.origin[1] + t * grid.planes[1].reshape(-1)).astype(np.float32)
+    extent, res = _shadow_extent(rig)
+    h, w = raster_shape(extent, res)
+    j = np.clip((x - extent[0]) / res + 1, 0, w - 1).astype(np.int64)
+    i = np.clip((y - extent[2]) / res + 1, 0, h - 1).astype(np.int64)
+    return GroundPixels(
+        x=x, y=y, distance=(t * rig.pixel_dir_norm.reshape(-1)).astype(np.float32), cell=i * w + j
+    )
 
 
 def _lit_with_fog(
@@ -124,12 +158,10 @@ def _shade_ground(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Albedo (n, 3) and shading (n,) of the ground pixels ``at`` (normal up: ambient plus the
     sun where no shadow falls)."""
-    grid = rig.camera_rays
     light = scene.lighting
-    x = grid.origin[0] + t * grid.planes[0].reshape(-1)[at]
-    y = grid.origin[1] + t * grid.planes[1].reshape(-1)[at]
-    colour = ground_albedo(scene, noise, x, y, t)
-    sun_block, contact = shadows().lookup(x, y)
+    pixels = ground_pixels(rig)
+    colour = ground_albedo(scene, noise, pixels.x[at], pixels.y[at], t)
+    sun_block, contact = shadows().at_cells(pixels.cell[at])
     sun = np.float32(light.sun * max(light.sun_dir[2], 0.0))
     shade = np.float32(light.ambient) * (1.0 - np.float32(0.55) * contact)
     shade += sun * (1.0 - sun_block)
@@ -203,7 +235,6 @@ def render_camera(scene: Scene, rig: SensorRig, rng: np.random.Generator) -> Cam
     shadows = _Lazy(scene, rig)
     prim = buf.prim.reshape(-1)
     t_flat = buf.t.reshape(-1)
-    dir_norm = rig.pixel_dir_norm.reshape(-1)
     colour = np.empty((h * w, 3), np.float32)
     ground = np.flatnonzero(prim == GROUND)
     for start in range(0, ground.size, CHUNK_ROWS):
@@ -211,7 +242,8 @@ def render_camera(scene: Scene, rig: SensorRig, rng: np.random.Generator) -> Cam
         t = t_flat[at]
         albedo, shade = _shade_ground(scene, rig, noise, at, t, shadows)
         lens = rig.lens_gain[at]
-        lit = _lit_with_fog(albedo, shade, t * dir_norm[at], light.haze, horizon, lens)
+        distance = ground_pixels(rig).distance[at]
+        lit = _lit_with_fog(albedo, shade, distance, light.haze, horizon, lens)
         _put_rows(colour, at, lit)
     surfaces = primitive_surfaces(buf, grid, scene.prims)
     params = texture_params(scene)

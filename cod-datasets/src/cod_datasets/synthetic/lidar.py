@@ -8,6 +8,7 @@ angle of incidence, quantized to 0.01 as in KITTI's velodyne files.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -28,6 +29,55 @@ GROUND_REFLECTIVITY = {
 }
 
 RANGE_NOISE = 0.012
+
+
+@lru_cache(maxsize=1)
+def _normal_quantiles() -> np.ndarray:
+    """(65536,) float32 quantiles of the standard normal distribution at (i + 0.5) / 65536:
+    P. J. Acklam's rational approximation (relative error below 1.2e-9)."""
+    p = (np.arange(65536) + 0.5) / 65536
+    a = [
+        -39.69683028665376,
+        220.9460984245205,
+        -275.9285104469687,
+        138.3577518672690,
+        -30.66479806614716,
+        2.506628277459239,
+    ]
+    b = [
+        -54.47609879822406,
+        161.5858368580409,
+        -155.6989798598866,
+        66.80131188771972,
+        -13.28068155288572,
+    ]
+    c = [
+        -0.007784894002430293,
+        -0.3223964580411365,
+        -2.400758277161838,
+        -2.549732539343734,
+        4.374664141464968,
+        2.938163982698783,
+    ]
+    d = [0.007784695709041462, 0.3224671290700398, 2.445134137142996, 3.754408661907416]
+    q = np.sqrt(-2 * np.log(np.minimum(p, 1 - p)))
+    tail = (((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) / (
+        (((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1
+    )
+    r = (p - 0.5) ** 2
+    mid = (
+        (((((a[0] * r + a[1]) * r + a[2]) * r + a[3]) * r + a[4]) * r + a[5])
+        * (p - 0.5)
+        / (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + 1)
+    )
+    z = np.where(np.abs(p - 0.5) <= 0.47575, mid, np.where(p < 0.5, tail, -tail))
+    return z.astype(np.float32)
+
+
+def _gaussian(rng: np.random.Generator, n: int) -> np.ndarray:
+    """(n,) float32 standard normal draws: a uniform 16-bit integer each, through the quantile
+    table (``rng.standard_normal`` is several times slower; the table reaches ±4.3 σ)."""
+    return np.take(_normal_quantiles(), np.frombuffer(rng.bytes(2 * n), "<u2"))
 
 
 @dataclass(kw_only=True)
@@ -79,14 +129,14 @@ def simulate_lidar(scene: Scene, rig: SensorRig, rng: np.random.Generator) -> Li
     p_drop += 0.6 * np.clip(0.12 - cos_inc, 0, None) / 0.12
     glass = (material == Material.CAR_GLASS) & (face_all[keep] != 2)  # windows, not the roof
     p_drop[glass] = 0.75
-    survive = np.flatnonzero(rng.random(n) >= np.clip(p_drop, 0, 1))
+    survive = np.flatnonzero(rng.random(n, dtype=np.float32) >= np.clip(p_drop, 0, 1))
     m = survive.size
     t, refl, cos_inc, prim = t[survive], refl[survive], cos_inc[survive], prim[survive]
-    t_noisy = t + rng.standard_normal(m, dtype=np.float32) * np.float32(RANGE_NOISE)
+    t_noisy = t + _gaussian(rng, m) * np.float32(RANGE_NOISE)
     rays = keep[survive]
     xyz = [origin[i] + t_noisy * np.take(grid.planes[i].reshape(-1), rays) for i in range(3)]
     intensity = refl * (0.3 + 0.7 * cos_inc) * (1.0 / (1.0 + (t / 120.0) ** 2))
-    intensity += rng.standard_normal(m, dtype=np.float32) * np.float32(0.015)
+    intensity += _gaussian(rng, m) * np.float32(0.015)
     intensity = np.round(np.clip(intensity, 0.0, 0.99), 2)
     points = cv2.merge([*xyz, intensity.astype(np.float32)]).reshape(m, 4)
     object_index = np.where(prim >= 0, prims.object_index[np.maximum(prim, 0)], -1)

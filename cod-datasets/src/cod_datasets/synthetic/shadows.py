@@ -37,16 +37,25 @@ class GroundShadows:
     contact: np.ndarray
     strength: float
 
-    def lookup(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(sun_blocked (n,), contact (n,))`` float32 at rig-frame ground points ``(x, y)``."""
+    def cells(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Flat raster cell (n,) of rig-frame ground points ``(x, y)``; the border if outside."""
         h, w = self.sun.shape
         inv = np.float32(1.0 / self.res)
         j = np.clip((x - np.float32(self.x0)) * inv + 1, 0, w - 1).astype(np.int32)
         i = np.clip((y - np.float32(self.y0)) * inv + 1, 0, h - 1).astype(np.int32)
-        flat = i * w + j
-        sun = np.take(self.sun.reshape(-1), flat).astype(np.float32)
+        i *= w
+        i += j
+        return i
+
+    def at_cells(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(sun_blocked (n,), contact (n,))`` float32 at flat raster ``cells``."""
+        sun = np.take(self.sun.reshape(-1), cells).astype(np.float32)
         sun *= np.float32(self.strength / 255.0)
-        return sun, np.take(self.contact.reshape(-1), flat)
+        return sun, np.take(self.contact.reshape(-1), cells)
+
+    def lookup(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(sun_blocked (n,), contact (n,))`` float32 at rig-frame ground points ``(x, y)``."""
+        return self.at_cells(self.cells(x, y))
 
 
 def _contact(
@@ -73,13 +82,18 @@ def _contact(
     return np.minimum(contact, 1.0, out=contact)
 
 
+def raster_shape(extent: tuple[float, float, float, float], res: float) -> tuple[int, int]:
+    """``(H + 2, W + 2)`` of the rasters over ``extent`` (with their border)."""
+    x_min, x_max, y_min, y_max = extent
+    return int(np.ceil((y_max - y_min) / res)) + 2, int(np.ceil((x_max - x_min) / res)) + 2
+
+
 def ground_shadows(
     scene: Scene, ground_z: float, extent: tuple[float, float, float, float], res: float
 ) -> GroundShadows:
     """Rasterize the shadows of ``scene`` over ``extent = (x_min, x_max, y_min, y_max)``."""
-    x_min, x_max, y_min, y_max = extent
-    w = int(np.ceil((x_max - x_min) / res)) + 2
-    h = int(np.ceil((y_max - y_min) / res)) + 2
+    x_min, _, y_min, _ = extent
+    h, w = raster_shape(extent, res)
     sun_map = np.zeros((h, w), np.uint8)
     prims = scene.prims
     L = scene.lighting.sun_dir

@@ -9,6 +9,7 @@ code and their normals come from a table. Point arithmetic on (n, 3) arrays goes
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass
 from itertools import pairwise
 
@@ -125,6 +126,7 @@ class PrimitiveSurfaces:
     _to_local: np.ndarray  # (P, 3, 4) rig → primitive frame
     _inv_half: np.ndarray  # (P, 3) inverse half sizes
     _faces: np.ndarray
+    _run_stops: list[int]
 
     def chunk_slices(self, max_rows: int = CHUNK_ROWS) -> list[slice]:
         """Row slices of at most ``max_rows`` rows, each of one material and one shape family."""
@@ -196,10 +198,12 @@ class PrimitiveSurfaces:
         )
 
     def _runs_in(self, rows: slice):
-        for k, start, stop in self.runs:
-            lo, hi = max(start, rows.start), min(stop, rows.stop)
-            if lo < hi:
-                yield k, lo, hi
+        """``(primitive, start, stop)`` of the runs that overlap ``rows``, clipped to it."""
+        first = bisect_right(self._run_stops, rows.start)
+        for k, start, stop in self.runs[first:]:
+            if start >= rows.stop:
+                return
+            yield k, max(start, rows.start), min(stop, rows.stop)
 
 
 def primitive_surfaces(buf: HitBuffer, grid: RayGrid, prims: FrozenPrimitives) -> PrimitiveSurfaces:
@@ -211,8 +215,9 @@ def primitive_surfaces(buf: HitBuffer, grid: RayGrid, prims: FrozenPrimitives) -
     rank = np.empty(n_prims, np.int64)
     rank[by_kind] = np.arange(n_prims)
     keys = np.take(rank, flat[at])
-    small = n_prims < np.iinfo(np.int16).max
-    order = np.argsort(keys.astype(np.int16) if small else keys, kind="stable")  # radix sort
+    # A stable sort of small integers is a radix sort in numpy: one pass for 8-bit keys.
+    key_type = np.uint8 if n_prims <= 255 else np.int16 if n_prims < 2**15 else np.int64
+    order = np.argsort(keys.astype(key_type), kind="stable")
     at = at[order]
     counts = np.bincount(keys, minlength=n_prims)  # per rank
     ends = np.cumsum(counts)
@@ -231,4 +236,5 @@ def primitive_surfaces(buf: HitBuffer, grid: RayGrid, prims: FrozenPrimitives) -
         _to_local=np.concatenate([rot_t, shift[..., None]], axis=2).astype(np.float32),
         _inv_half=(1.0 / np.maximum(prims.size, 1e-6)).astype(np.float32),
         _faces=np.stack([-rot_t, rot_t], axis=2).reshape(n_prims * 6, 3).astype(np.float32),
+        _run_stops=[stop for _, _, stop in runs],
     )

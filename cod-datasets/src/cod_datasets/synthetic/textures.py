@@ -116,9 +116,12 @@ class MaterialRows:
 
 
 def texture_params(scene: Scene) -> np.ndarray:
-    """(P, 4) float32 per-primitive random numbers of the textures (from the texture seed)."""
-    rng = np.random.default_rng([scene.texture_seed, 7])
-    return rng.random((len(scene.prims), 4)).astype(np.float32)
+    """(P, 4) float32 per-primitive texture parameters drawn from the texture seed: for facades
+    ``1 / window spacing``, ``1 / storey height``, the window half width (as a share of the
+    spacing) and the glass tint."""
+    p = np.random.default_rng([scene.texture_seed, 7]).random((len(scene.prims), 4))
+    spacing, storey, half_w = 2.2 + 1.2 * p[:, 0], 2.8 + 0.5 * p[:, 1], 0.18 + 0.1 * p[:, 2]
+    return np.stack([1.0 / spacing, 1.0 / storey, half_w, p[:, 3]], axis=1).astype(np.float32)
 
 
 def primitive_albedo(
@@ -174,14 +177,13 @@ def _facade(mat: MaterialRows) -> np.ndarray:
     loc, face, size, p, colour = mat.local, mat.face, mat.size, mat.params, mat.base
     height = loc[:, 2] + size[:, 2]
     along = np.where(face == 0, loc[:, 1] + size[:, 1], loc[:, 0] + size[:, 0])
-    spacing, storey = 2.2 + 1.2 * p[:, 0], 2.8 + 0.5 * p[:, 1]
-    half_w = 0.18 + 0.1 * p[:, 2]
-    a, b = _frac(along / spacing), _frac(height / storey)
+    a, b = _frac(along * p[:, 0]), _frac(height * p[:, 1])
     wall = face != 2
     inside = (height > 1.0) & (height < 2 * size[:, 2] - 0.6) & wall
     off = np.abs(a - 0.5)
-    window = (off < half_w) & (b > 0.3) & (b < 0.78) & inside
-    frame = (off < half_w + 0.03) & (b > 0.27) & (b < 0.81) & inside & ~window
+    half_w = p[:, 2]
+    window = (off < half_w) & (np.abs(b - 0.54) < 0.24) & inside
+    frame = (off < half_w + 0.03) & (np.abs(b - 0.54) < 0.27) & inside & ~window
     colour[(height < 0.5) & wall] *= 0.7
     colour[frame] = 0.85
     tint = p[window, 3]
