@@ -28,6 +28,44 @@ def test_synthetic_dataset_generates_once(tmp_path):
     assert len(ds) == len(again) == 2 and len(again[0].points) < len(ds[0].points)
 
 
+def test_synthetic_dataset_refuses_a_stale_folder(tmp_path):
+    import json
+
+    import pytest
+
+    from cod_core.errors import CodInputError
+
+    build = get_dataset("synthetic").build
+    build(tmp_path / "s", "train", frames=1, seed=5, generate_split={"train": 1})
+    meta_path = tmp_path / "s" / "synthetic_meta.json"
+    meta = json.loads(meta_path.read_text())
+    meta["version"] = "1"  # as written by the generator before its people and speed changes
+    meta_path.write_text(json.dumps(meta))
+    with pytest.raises(CodInputError, match="'version': '1'"):
+        build(tmp_path / "s", "train", frames=1, seed=5, generate_split={"train": 1})
+
+
+def test_png_level(tmp_path):
+    import cv2
+    import pytest
+
+    from cod_datasets.synthetic import write_synthetic_dataset
+
+    stored = write_synthetic_dataset(out_dir=tmp_path / "a", frames=1, seed=2, split={"train": 1})
+    packed = write_synthetic_dataset(
+        out_dir=tmp_path / "b", frames=1, seed=2, split={"train": 1}, png_level=1
+    )
+    png_a, png_b = (r / "training/image_2/000000.png" for r in (stored, packed))
+    assert png_b.stat().st_size < 0.8 * png_a.stat().st_size
+    assert (cv2.imread(str(png_a)) == cv2.imread(str(png_b))).all()  # lossless either way
+    with pytest.raises(ValueError, match=r"png_level must be 0\.\.9"):
+        write_synthetic_dataset(out_dir=tmp_path / "c", frames=1, seed=2, png_level=12)
+    with pytest.raises(ValueError, match="KITTI format"):
+        write_synthetic_dataset(
+            out_dir=tmp_path / "d", format="dair-v2x-i", frames=1, seed=2, png_level=1
+        )
+
+
 def _cli() -> click.Group:
     group = click.Group("cod")
     plugin.cod_register_commands(group)

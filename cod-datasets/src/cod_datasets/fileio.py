@@ -17,14 +17,17 @@ import numpy as np
 from cod_core.errors import CodInputError
 
 
-def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes | memoryview | np.ndarray) -> None:
+    """Write ``data`` (bytes or a contiguous array's buffer, written as is) to ``path`` through a
+    temporary file in the same folder and ``os.replace``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
+            handle.write(
+                memoryview(np.ascontiguousarray(data)) if isinstance(data, np.ndarray) else data
+            )
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

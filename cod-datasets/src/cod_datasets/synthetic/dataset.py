@@ -25,13 +25,14 @@ def build_synthetic(
     ``split`` with the ``kitti`` (or ``dair-v2x-i``) adapter and ``adapter_options``.
 
     Raises:
-        CodInputError: ``root`` holds a synthetic set made with other settings.
+        CodInputError: ``root`` holds a synthetic set made with other settings, or by another
+            version of the generator (the same seed now gives other files).
     """
-    from cod_datasets.synthetic.writer import write_synthetic_dataset
+    from cod_datasets.synthetic.writer import GENERATOR_VERSION, write_synthetic_dataset
 
     root = Path(root)
     meta_path = root / "synthetic_meta.json"
-    wanted = {"format": format, "frames": frames, "seed": seed}
+    wanted = {"format": format, "frames": frames, "seed": seed, "version": GENERATOR_VERSION}
     if meta_path.is_file():
         meta = json.loads(meta_path.read_text(encoding="utf-8"))
         found = {k: meta.get(k) for k in wanted}

@@ -24,7 +24,8 @@ from cod_datasets.synthetic.lidar import simulate_lidar
 from cod_datasets.synthetic.rigs import SensorRig, kitti_rig
 from cod_datasets.synthetic.scene import SceneOptions, build_scene
 
-GENERATOR_VERSION = "1"
+#: Bumped whenever the same seed would give other files.
+GENERATOR_VERSION = "2"
 FORMATS = ("kitti", "dair-v2x-i")
 
 
@@ -98,11 +99,11 @@ def write_kitti_frame(
 ) -> None:
     """Write one KITTI-format frame under ``root`` (``training`` or ``testing`` folder)."""
     _, scan, render, labels = render_frame(rig, options, rng, LabelRules())
-    atomic_write_bytes(root / "velodyne" / f"{frame_id}.bin", scan.points.astype("<f4").tobytes())
+    atomic_write_bytes(root / "velodyne" / f"{frame_id}.bin", scan.points.astype("<f4", copy=False))
     ok, png = cv2.imencode(".png", render.image[..., ::-1], png_params(png_level))
     if not ok:  # pragma: no cover - OpenCV failure
         raise RuntimeError(f"could not encode the image of frame {frame_id}")
-    atomic_write_bytes(root / "image_2" / f"{frame_id}.png", png.tobytes())
+    atomic_write_bytes(root / "image_2" / f"{frame_id}.png", png)
     atomic_write_text(root / "calib" / f"{frame_id}.txt", rig.calib.to_kitti_text())
     if labelled:
         atomic_write_text(root / "label_2" / f"{frame_id}.txt", kitti_label_text(labels))
