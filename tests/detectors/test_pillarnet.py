@@ -1,5 +1,6 @@
 """PillarNet: dynamic pillar encoder vs a per-pillar reference, sparse 2D backbone vs dense convs
-on a fully occupied grid, the kitti plan's parameter count, train/eval smoke, empty cloud, overfit."""
+on a fully occupied grid, the kitti plan's parameter count, train/eval smoke, empty cloud (overfit:
+test_overfit.py)."""
 
 from __future__ import annotations
 
@@ -191,75 +192,3 @@ def test_tiny_train_eval_and_empty_cloud() -> None:
     assert len(out.detections[2]) == 0 and all(d.boxes.shape[1] == 7 for d in out.detections)
     with pytest.raises(ValueError, match=r"batch.points\[0\]"):
         model(replace(batch, points=[torch.zeros(3, 5)] * 3))
-
-
-# --- overfit (slow) -----------------------------------------------------------------------
-# The devkit's R40 sampling caps AP at (true positives - 1) / 40 when there are fewer than 41
-# moderate cars: the toy frames carry 5-7 (all moderate) cars each, so AP >= 90 is reachable;
-# on 8 synthetic frames the generator places about 4 moderate cars per frame and the ground
-# truth itself scores only 80 there, so the synthetic check asks for 90 % of that ceiling.
-SYNTHETIC_SCENE = {
-    "cars": (20, 30),
-    "van_fraction": 0.0,
-    "parked_fraction": 0.5,
-    "s_window": (0.0, 50.0),
-    "pedestrians": (0, 1),
-    "cyclists": (0, 0),
-    "cross_prob": 0.8,
-}
-
-
-def _overfit_frames(source: str, tmp_path_factory: pytest.TempPathFactory) -> list:
-    if source == "toy":
-        return toy_frames(8, seed=1, class_names=("Car",), objects_per_frame=(5, 7))
-    synthetic = pytest.importorskip("cod_datasets.synthetic")
-    from cod_core.plugins import get_dataset
-
-    root = tmp_path_factory.mktemp("synthetic")
-    synthetic.write_synthetic_dataset(
-        out_dir=root, format="kitti", frames=8, seed=0, split={"train": 8}, **SYNTHETIC_SCENE
-    )
-    return list(get_dataset("kitti").build(root, "train"))
-
-
-def _reachable_ap(frames: list) -> float:
-    """Car 3D moderate R40 AP of the ground truth itself (distinct scores): the devkit ceiling."""
-    import dataclasses
-
-    import numpy as np
-
-    from cod_detectors.overfit import frame_to_kitti
-    from cod_eval.evaluate import KittiEvaluator
-
-    evaluator = KittiEvaluator(classes=["Car"], metrics=["3d"], overlaps="loose")
-    for i, frame in enumerate(frames):
-        gt = frame_to_kitti(frame)
-        scores = 1.0 - 1e-3 * (np.arange(len(gt.names)) + 100 * i)
-        evaluator.process(gt, dataclasses.replace(gt, score=scores))
-    return float(evaluator.evaluate().get("Car", "3d").r40[1])
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("source", ["toy", "synthetic"])
-def test_tiny_overfits_eight_frames(source: str, tmp_path_factory: pytest.TempPathFactory) -> None:
-    import time
-
-    from cod_detectors.overfit import kitti_ap, train_steps
-
-    frames = _overfit_frames(source, tmp_path_factory)
-    torch.set_num_threads(1)  # two shared cores: more threads only contend
-    torch.manual_seed(0)
-    model = detector_spec().create("tiny", class_names=("Car",))
-    start, cpu = time.perf_counter(), time.process_time()
-    train_steps(model, frames, steps=400, batch_size=2, lr=3e-3)
-    ap = kitti_ap(model, frames)  # Car, 3D, moderate, R40, IoU 0.5
-    ceiling = _reachable_ap(frames)
-    print(
-        f"{detector_spec().name} tiny on {source} frames: Car 3D moderate R40 AP {ap:.2f}"
-        f" (ground truth scores {ceiling:.2f}) in {time.perf_counter() - start:.0f} s wall,"
-        f" {time.process_time() - cpu:.0f} s CPU"
-    )
-    if source == "toy":
-        assert ceiling == 100.0 and ap >= 90.0
-    else:
-        assert ap >= 0.9 * ceiling
