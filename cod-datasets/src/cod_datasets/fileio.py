@@ -16,6 +16,9 @@ import numpy as np
 
 from cod_core.errors import CodInputError
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes | memoryview | np.ndarray) -> None:
     """Write ``data`` (bytes or a contiguous array's buffer, written as is) to ``path`` through a
@@ -24,6 +27,7 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes | memoryview | 
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.chmod(tmp, 0o666 & ~_UMASK)  # as open() would create it (mkstemp makes it 0600)
         with os.fdopen(fd, "wb") as handle:
             handle.write(
                 memoryview(np.ascontiguousarray(data)) if isinstance(data, np.ndarray) else data
