@@ -75,6 +75,8 @@ def test_direction_bins_recover_the_heading() -> None:
     yaw = apply_direction(flipped_yaw, bins, dir_offset=0.78539, num_bins=2)
     diff = limit_period(yaw - boxes[:, 6], 0.5, 2 * math.pi)
     assert diff.abs().max() < 1e-9
+    # headings come back wrapped to [-π, π), like the centre-based detectors'
+    assert yaw.min() >= -math.pi and yaw.max() < math.pi
     assert limit_period(torch.tensor([3 * math.pi / 2]), 0.5, math.pi).item() == pytest.approx(
         math.pi / 2 - math.pi
     )

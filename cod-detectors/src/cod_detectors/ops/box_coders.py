@@ -95,7 +95,12 @@ def apply_direction(
     dir_limit_offset: float = 0.0,
     num_bins: int = 2,
 ) -> torch.Tensor:
-    """The heading of decoded ``yaw`` (...) moved into the predicted direction bin (...)."""
+    """The heading of decoded ``yaw`` (...) moved into the predicted direction bin (...).
+
+    Returned in ``[-π, π)``, the same range as the centre-based detectors' headings, so every
+    detector hands the image branch uniformly wrapped yaws.
+    """
     period = 2 * math.pi / num_bins
     rot = limit_period(yaw - dir_offset, dir_limit_offset, period)
-    return rot + dir_offset + period * dir_labels.to(yaw.dtype)
+    heading = rot + dir_offset + period * dir_labels.to(yaw.dtype)
+    return limit_period(heading, 0.5, 2 * math.pi)
