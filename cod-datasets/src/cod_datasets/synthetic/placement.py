@@ -50,17 +50,6 @@ def footprint(
     return local @ np.array([[c, si], [-si, c]]) + np.array([s, d])
 
 
-def polygons_overlap(a: np.ndarray, b: np.ndarray) -> bool:
-    """Separating-axis test for two convex quadrilaterals (4, 2)."""
-    for poly in (a, b):
-        edges = np.roll(poly, -1, axis=0) - poly
-        normals = np.stack([-edges[:, 1], edges[:, 0]], axis=1)
-        pa, pb = a @ normals.T, b @ normals.T
-        if np.any((pa.max(0) < pb.min(0)) | (pb.max(0) < pa.min(0))):
-            return False
-    return True
-
-
 def _axes(polys: np.ndarray) -> np.ndarray:
     """(..., 4, 2) edge normals of quadrilaterals (..., 4, 2)."""
     edges = np.roll(polys, -1, axis=-2) - polys
