@@ -7,14 +7,22 @@ from rich.console import Console
 from rich.table import Table
 
 
-def print_rows(title: str, rows: list[dict]) -> None:
-    """Print benchmark rows (dicts with the same keys) as a rich table."""
+def print_rows(title: str, rows: list[dict], *, columns: list[str] | None = None) -> None:
+    """Print benchmark rows (dicts with the same keys) as a rich table.
+
+    ``columns`` picks and orders the columns (default: all); a column empty in every row is left
+    out, so the table fits a terminal.
+    """
+    keys = columns or (list(rows[0]) if rows else [])
+    keys = [k for k in keys if any(row.get(k) not in (None, "") for row in rows)]
     table = Table(title=title)
-    keys = list(rows[0]) if rows else []
     for key in keys:
-        table.add_column(key)
+        table.add_column(
+            key, justify="right" if key.endswith(("_ms", "batch", "parameters")) else "left"
+        )
     for row in rows:
-        table.add_row(*(f"{v:.3f}" if isinstance(v, float) else str(v) for v in row.values()))
+        values = (row.get(k) for k in keys)
+        table.add_row(*(f"{v:.1f}" if isinstance(v, float) else str(v) for v in values))
     Console().print(table)
 
 
@@ -29,4 +37,9 @@ def bench_rtdetr(quick: bool) -> None:
     """RT-DETR latency (R18 at 640×192 and 640×640, batch 1) and the tiny preset's training step."""
     from cod_core.rtdetr.benchmark import run_benchmark
 
-    print_rows("RT-DETR on CPU", run_benchmark(quick=quick))
+    columns = ["name", "batch", "median_ms", "min_ms", "threads"]
+    print_rows(
+        "RT-DETR on CPU (median / min of repeated runs)",
+        run_benchmark(quick=quick),
+        columns=columns,
+    )
