@@ -2,15 +2,25 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from cod_datasets.synthetic.layout import RoadFrame, RoadLayout, add_background, sample_layout
 from cod_datasets.synthetic.objects import SceneObject, build_parts, fit_label, margin
-from cod_datasets.synthetic.placement import PlacementCounts, footprint, place_objects
+from cod_datasets.synthetic.parking import place_parked_cars, sample_parking_layout
+from cod_datasets.synthetic.placement import (
+    Placement,
+    PlacementCounts,
+    footprint,
+    place_objects,
+)
 from cod_datasets.synthetic.primitives import FrozenPrimitives, PrimitiveSet, rotation_z
 from cod_datasets.synthetic.rigs import SensorRig
+
+#: Scene layouts (:attr:`SceneOptions.layout`).
+LAYOUTS: tuple[str, ...] = ("street", "parking")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -22,11 +32,24 @@ class SceneOptions:
         cross_prob: probability of a crossing road in view.
         viewpoint: ``"vehicle"`` (KITTI: the rig drives in the rightmost lane) or ``"pole"``
             (DAIR-V2X-I: the rig stands on a pole at the roadside, looking along the road).
+        layout: ``"street"`` (default: a street with traffic, parked cars, people and
+            cyclists) or ``"parking"`` (a car-dense open car park: up to ``counts.cars`` cars
+            parked in bays ahead of the rig where the sensor sees most of each, so most of
+            those within 40 m are KITTI-moderate; people and cyclists as on a street;
+            ``cross_prob`` and ``parked_fraction`` unused; see
+            :mod:`cod_datasets.synthetic.parking`).
     """
 
     counts: PlacementCounts = field(default_factory=PlacementCounts)
     cross_prob: float = 0.3
     viewpoint: str = "vehicle"
+    layout: str = "street"
+
+    def __post_init__(self) -> None:
+        if self.layout not in LAYOUTS:
+            raise ValueError(
+                f"unknown scene layout {self.layout!r}; choose one of {', '.join(LAYOUTS)}"
+            )
 
     @classmethod
     def from_kwargs(cls, **kwargs: object) -> SceneOptions:
@@ -138,14 +161,25 @@ def build_scene(rng: np.random.Generator, rig: SensorRig, options: SceneOptions)
     """Sample one scene for ``rig``."""
     vehicle = options.viewpoint == "vehicle"
     s_range = (-45.0, 120.0) if vehicle else (-40.0, 220.0)
-    layout = sample_layout(rng, cross_prob=options.cross_prob, s_range=s_range)
+    parking = options.layout == "parking"
+    if parking:
+        layout = sample_parking_layout(rng, s_range=s_range)
+    else:
+        layout = sample_layout(rng, cross_prob=options.cross_prob, s_range=s_range)
     frame, rig_footprint = _road_frame(rng, layout, rig, options.viewpoint)
     prims = PrimitiveSet()
     furniture = add_background(prims, layout, frame, rng)
     large = () if vehicle else ("Truck", "Bus")
-    placements = place_objects(
-        layout, options.counts, rng, keep_out=[rig_footprint, *furniture], large_names=large
-    )
+    keep_out = [rig_footprint, *furniture]
+    counts = options.counts
+    parked: list[Placement] = []
+    if parking:
+        sensor = frame.to_road(np.float64(0.0), np.float64(0.0))
+        parked = place_parked_cars(
+            layout, counts, rng, sensor=(float(sensor[0]), float(sensor[1])), occupied=keep_out
+        )
+        counts = dataclasses.replace(counts, cars=(0, 0))
+    placements = parked + place_objects(layout, counts, rng, keep_out=keep_out, large_names=large)
     objects: list[SceneObject] = []
     for p in placements:
         parts, size = fit_label(build_parts(p.name, p.size, rng), margin(p.name))
