@@ -1,16 +1,14 @@
 """Overfit (slow): each detector's ``tiny`` preset on 8 frames reaches 3D AP (Car, moderate,
-R40, IoU 0.5) >= 90 on those frames, or 90 % of what the devkit lets those frames score.
+R40, IoU 0.5) >= 90 on those frames.
 
-The devkit's R40 sampling caps AP at (true positives - 1) / 40 when there are fewer than 41
-moderate cars: the toy frames carry 5-7 (all moderate) cars each, so AP >= 90 is reachable;
-on 8 synthetic frames there are fewer moderate cars, and there the bar is 90 % of that ceiling.
-The anchor-based detectors (PointPillars, SECOND) bound the ceiling by counting moderate cars,
-the centre-based ones (PillarNet, CenterPoint) score the ground truth itself.
+The devkit's R40 sampling caps AP at 100 (n - 1) / 40 for n < 41 moderate cars, so the frames
+must hold at least 41: the toy frames carry 5-7 (all moderate) cars each, and the synthetic
+frames are the generator's car-dense ``layout="parking"`` scenes (cars parked in bays where
+the sensor sees most of each); both cases check the count before training.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import time
 
 import numpy as np
@@ -19,35 +17,31 @@ import torch
 
 from cod_core.plugins import get_dataset, get_detector
 from cod_core.testing import toy_frames
+from cod_eval.kitti_classes import MAX_OCCLUSION, MAX_TRUNCATION, MIN_HEIGHT
 
-# cars crowded into the first 40 m (more moderate cars)
-ANCHOR_SCENE = {"cars": (20, 30), "s_window": (4.0, 40.0)}
-CENTRE_SCENE = {
-    "cars": (20, 30),
-    "van_fraction": 0.0,
-    "parked_fraction": 0.5,
-    "s_window": (0.0, 50.0),
-    "pedestrians": (0, 1),
-    "cyclists": (0, 0),
-    "cross_prob": 0.8,
-}
+#: 8 dense car-park frames (about 9 moderate cars each)
+PARKING_SCENE = {"layout": "parking", "cars": (30, 30), "van_fraction": 0.0}
+MODERATE = 1  # index into cod_eval's difficulty tables
+#: fewest moderate cars for which R40 AP can reach 100
+FULL_R40 = 41
 
 
 def toy_car_frames() -> list:
     return toy_frames(8, seed=1, class_names=("Car",), objects_per_frame=(5, 7))
 
 
-def synthetic_frames(root, scene: dict) -> list:
-    """8 frames of the synthetic generator, all in the train split, read back as KITTI."""
+def synthetic_frames(root) -> list:
+    """8 dense car-park frames of the synthetic generator, all in the train split, read back
+    as KITTI."""
     synthetic = pytest.importorskip("cod_datasets.synthetic")
     synthetic.write_synthetic_dataset(
-        out_dir=root, format="kitti", frames=8, seed=0, split={"train": 8}, **scene
+        out_dir=root, format="kitti", frames=8, seed=0, split={"train": 8}, **PARKING_SCENE
     )
     return list(get_dataset("kitti").build(root, "train"))
 
 
-def moderate_car_ceiling(frames: list) -> float:
-    """``100 (n - 1) / 40`` (at most 100) for n KITTI moderate Car labels (2D height >= 25 px,
+def moderate_cars(frames: list) -> int:
+    """Car labels the devkit counts at moderate difficulty (``cleanData``: 2D height > 25 px,
     occlusion <= 1, truncation <= 0.3)."""
     total = 0
     for f in frames:
@@ -55,22 +49,26 @@ def moderate_car_ceiling(frames: list) -> float:
         height = a.boxes2d[:, 3] - a.boxes2d[:, 1]
         names = np.array(a.names, dtype=str)
         total += int(
-            ((names == "Car") & (height >= 25) & (a.occlusion <= 1) & (a.truncation <= 0.3)).sum()
+            (
+                (names == "Car")
+                & (height > MIN_HEIGHT[MODERATE])
+                & (a.occlusion <= MAX_OCCLUSION[MODERATE])
+                & (a.truncation <= MAX_TRUNCATION[MODERATE])
+            ).sum()
         )
-    return min(100.0, 100.0 * (total - 1) / 40.0)
+    return total
 
 
-def ground_truth_ap(frames: list) -> float:
-    """Car 3D moderate R40 AP of the ground truth itself (distinct scores): the devkit ceiling."""
-    from cod_detectors.overfit import frame_to_kitti
-    from cod_eval.evaluate import KittiEvaluator
-
-    evaluator = KittiEvaluator(classes=["Car"], metrics=["3d"], overlaps="loose")
-    for i, frame in enumerate(frames):
-        gt = frame_to_kitti(frame)
-        scores = 1.0 - 1e-3 * (np.arange(len(gt.names)) + 100 * i)
-        evaluator.process(gt, dataclasses.replace(gt, score=scores))
-    return float(evaluator.evaluate().get("Car", "3d").r40[1])
+def eight_frames(source: str, tmp_path_factory: pytest.TempPathFactory) -> list:
+    """The toy or synthetic frames, checked to hold enough moderate cars for AP 100."""
+    if source == "toy":
+        frames = toy_car_frames()
+    else:
+        frames = synthetic_frames(tmp_path_factory.mktemp("synthetic"))
+    n = moderate_cars(frames)
+    print(f"{source} frames: {n} moderate cars")
+    assert len(frames) == 8 and n >= FULL_R40, n
+    return frames
 
 
 def run_overfit(name: str, frames: list, steps: int) -> float:
@@ -95,14 +93,8 @@ def run_overfit(name: str, frames: list, steps: int) -> float:
 def test_anchor_detector_overfits_eight_frames(
     name: str, source: str, tmp_path_factory: pytest.TempPathFactory
 ) -> None:
-    if source == "toy":
-        frames = toy_car_frames()
-    else:
-        frames = synthetic_frames(tmp_path_factory.mktemp("synthetic"), ANCHOR_SCENE)
-    ceiling = moderate_car_ceiling(frames)
-    ap = run_overfit(name, frames, steps=150)
-    print(f"{name} on {source} frames: ceiling {ceiling:.1f}")
-    assert ap >= 0.9 * ceiling if ceiling < 100.0 else ap >= 90.0
+    frames = eight_frames(source, tmp_path_factory)
+    assert run_overfit(name, frames, steps=150) >= 90.0
 
 
 @pytest.mark.slow
@@ -111,14 +103,5 @@ def test_anchor_detector_overfits_eight_frames(
 def test_centre_detector_overfits_eight_frames(
     name: str, source: str, tmp_path_factory: pytest.TempPathFactory
 ) -> None:
-    if source == "toy":
-        frames = toy_car_frames()
-    else:
-        frames = synthetic_frames(tmp_path_factory.mktemp("synthetic"), CENTRE_SCENE)
-    ap = run_overfit(name, frames, steps=400)
-    ceiling = ground_truth_ap(frames)
-    print(f"{name} on {source} frames: ground truth scores {ceiling:.2f}")
-    if source == "toy":
-        assert ceiling == 100.0 and ap >= 90.0
-    else:
-        assert ap >= 0.9 * ceiling
+    frames = eight_frames(source, tmp_path_factory)
+    assert run_overfit(name, frames, steps=400) >= 90.0
