@@ -117,3 +117,22 @@ def test_cli_errors_are_one_line(tmp_path):
     assert result.exit_code != 0 and "adding up to frames=2" in result.output
     result = runner.invoke(_cli(), ["data", "stats", str(tmp_path)])
     assert result.exit_code != 0 and "not a KITTI" in result.output
+
+
+def test_stats_counts_every_frame_by_default_and_synth_takes_a_layout(tmp_path) -> None:
+    from click.testing import CliRunner
+
+    from cod_core.cli.main import cli
+
+    runner = CliRunner()
+    out = tmp_path / "park"
+    result = runner.invoke(
+        cli, ["data", "synth", "--out", str(out), "--frames", "2", "--layout", "parking"]
+    )
+    assert result.exit_code == 0, result.output
+    assert '"layout": "parking"' in (out / "synthetic_meta.json").read_text().replace("'", '"')
+    result = runner.invoke(cli, ["data", "stats", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "2 frames" in result.output  # train and val together
+    result = runner.invoke(cli, ["data", "stats", str(out), "--split", "train"])
+    assert "1 frames" in result.output

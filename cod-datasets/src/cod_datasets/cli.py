@@ -72,8 +72,21 @@ def data() -> None:
     show_default=True,
     help="zlib level of the KITTI PNGs: 0 stores them (1.4 MB, fastest), 1 about 0.8 MB",
 )
+@click.option(
+    "--layout",
+    type=click.Choice(["street", "parking"]),
+    default="street",
+    show_default=True,
+    help="street scenes, or a car park with many unoccluded cars (quick overfitting checks)",
+)
 def synth_command(
-    fmt: str, out_dir: Path, frames: int, seed: int, split_text: str | None, png_level: int
+    fmt: str,
+    out_dir: Path,
+    frames: int,
+    seed: int,
+    split_text: str | None,
+    png_level: int,
+    layout: str,
 ) -> None:
     """Write a synthetic dataset in the real KITTI or DAIR-V2X-I file formats."""
     from cod_datasets.synthetic import write_synthetic_dataset
@@ -88,6 +101,7 @@ def synth_command(
             seed=seed,
             split=split,
             png_level=png_level,
+            layout=layout,
         )
     except ValueError as exc:
         raise click.ClickException(str(exc)) from None
@@ -155,7 +169,7 @@ def _dataset_with_frame(
 
 @data.command("stats")
 @click.argument("root", type=click.Path(exists=True, file_okay=False, path_type=Path))
-@click.option("--split", default="train", show_default=True)
+@click.option("--split", default="all", show_default=True, help="a split name, or all frames")
 @click.option(
     "--format",
     "fmt",

@@ -26,7 +26,13 @@ from cod_datasets.fileio import image_size_from_header, read_image_rgb, read_vel
 from cod_datasets.frame_sequence import FrameSequence
 from cod_datasets.labels import DEFAULT_CLASSES, annotations_from_rows, read_kitti_label
 
-SPLIT_FOLDERS = {"train": "training", "val": "training", "trainval": "training", "test": "testing"}
+SPLIT_FOLDERS = {
+    "train": "training",
+    "val": "training",
+    "trainval": "training",
+    "all": "training",
+    "test": "testing",
+}
 
 
 def split_folder(split: str) -> str:
@@ -35,15 +41,18 @@ def split_folder(split: str) -> str:
 
 
 def read_split_ids(root: Path, split: str, folder: Path) -> list[str]:
-    """Frame ids of ``split``: ``ImageSets/{split}.txt`` when present, else every velodyne file."""
+    """Frame ids of ``split``: ``ImageSets/{split}.txt`` when present, else every velodyne file.
+
+    ``all`` is every frame of the folder, whatever ImageSets lists.
+    """
     listing = root / "ImageSets" / f"{split}.txt"
-    if listing.is_file():
+    if split != "all" and listing.is_file():
         return [
             line.strip()
             for line in listing.read_text(encoding="utf-8").splitlines()
             if line.strip()
         ]
-    if (root / "ImageSets").is_dir():
+    if split != "all" and (root / "ImageSets").is_dir():
         known = sorted(p.stem for p in (root / "ImageSets").glob("*.txt"))
         raise CodInputError(
             f"no split {split!r} (ImageSets has: {', '.join(known) or 'nothing'})", path=listing

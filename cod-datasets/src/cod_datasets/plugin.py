@@ -42,7 +42,7 @@ def cod_register_datasets(register: Callable[[Any], None]) -> None:
             name="kitti",
             description="KITTI 3D object detection (velodyne, image_2, calib, label_2)",
             build=_build_kitti,
-            splits=("train", "val", "trainval", "test"),
+            splits=("train", "val", "trainval", "all", "test"),
         )
     )
     register(

@@ -1,7 +1,8 @@
 """``cod data stats``: objects per class, per KITTI difficulty and per distance, as rich tables.
 
-Difficulty follows the KITTI benchmark: easy = 2D height ≥ 40 px, occlusion ≤ 0, truncation ≤ 0.15;
-moderate = ≥ 25 px, ≤ 1, ≤ 0.3; hard = ≥ 25 px, ≤ 2, ≤ 0.5. Each object is counted once, at
+Difficulty follows the official devkit (the tables of :mod:`cod_eval.kitti_classes`): easy =
+2D height > 40 px, occlusion ≤ 0, truncation ≤ 0.15; moderate = > 25 px, ≤ 1, ≤ 0.3; hard =
+> 25 px, ≤ 2, ≤ 0.5. Each object is counted once, at
 the easiest level it meets (KITTI's levels are nested: hard includes moderate includes easy);
 "none" means it meets no level. Distance is measured in the ground plane from the LiDAR.
 """
@@ -14,10 +15,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cod_datasets.frame_sequence import FrameSequence
+from cod_eval.kitti_classes import MAX_OCCLUSION, MAX_TRUNCATION, MIN_HEIGHT
 
 DIFFICULTIES = ("easy", "moderate", "hard", "none")
 DISTANCE_BINS = (0.0, 20.0, 40.0, 60.0, 80.0, float("inf"))
-_LEVELS = ((40.0, 0, 0.15), (25.0, 1, 0.3), (25.0, 2, 0.5))
+_LEVELS = tuple(zip(MIN_HEIGHT, MAX_OCCLUSION, MAX_TRUNCATION))
 
 
 def difficulty(height: np.ndarray, occlusion: np.ndarray, truncation: np.ndarray) -> np.ndarray:
@@ -25,7 +27,8 @@ def difficulty(height: np.ndarray, occlusion: np.ndarray, truncation: np.ndarray
     out = np.full(len(height), 3, np.int64)
     for level in reversed(range(3)):
         min_h, max_occ, max_trunc = _LEVELS[level]
-        ok = (height >= min_h) & (occlusion <= max_occ) & (truncation <= max_trunc)
+        # The devkit keeps a ground-truth box when its height is strictly greater than MIN_HEIGHT.
+        ok = (height > min_h) & (occlusion <= max_occ) & (truncation <= max_trunc)
         out[ok] = level
     return out
 
