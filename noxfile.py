@@ -16,7 +16,7 @@ nox.options.sessions = ["tests", "eval_standalone", "example_plugin", "lint"]
 
 CONSTRAINTS = ("-c", "constraints.txt")
 #: The packages in dependency order; every session installs a prefix of this list.
-PACKAGES = ["cod-eval", "cod-core", "cod-datasets", "cod-detectors[spconv]"]
+PACKAGES = ["cod-eval[plot]", "cod-core", "cod-datasets", "cod-detectors[spconv]"]
 TEST_REQUIREMENTS = ("-r", "tests/requirements.txt")
 
 
