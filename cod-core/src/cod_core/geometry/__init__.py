@@ -7,6 +7,7 @@ location, ``(h, w, l)``, ``rotation_y``); image boxes ``(x1, y1, x2, y2)`` in or
 
 from cod_core.geometry.boxes import (
     BOX_EDGES,
+    CORNER_SIGNS,
     box_corners,
     camera_to_lidar_boxes,
     lidar_to_camera_boxes,
@@ -29,6 +30,7 @@ from cod_core.geometry.projection import (
 
 __all__ = [
     "BOX_EDGES",
+    "CORNER_SIGNS",
     "NEAR_PLANE",
     "Calibration",
     "CalibrationNoise",

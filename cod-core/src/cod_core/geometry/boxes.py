@@ -19,23 +19,22 @@ import numpy as np
 from cod_core.geometry.array_namespace import Array, matrix_like, namespace, to_float
 from cod_core.geometry.calibration import Calibration
 
-# Corner order: bottom face (z = -dz/2) counter-clockwise starting front-left, then the top face.
-_CORNER_SIGNS = (
-    np.array(
-        [
-            [1, 1, -1],
-            [1, -1, -1],
-            [-1, -1, -1],
-            [-1, 1, -1],
-            [1, 1, 1],
-            [1, -1, 1],
-            [-1, -1, 1],
-            [-1, 1, 1],
-        ],
-        dtype=np.float64,
-    )
-    * 0.5
+#: Corner signs (8, 3) of a box, ±1 per axis, in the order of :func:`box_corners`: the bottom face
+#: (z = -dz/2) counter-clockwise starting front-left, then the top face.
+CORNER_SIGNS = np.array(
+    [
+        [1, 1, -1],
+        [1, -1, -1],
+        [-1, -1, -1],
+        [-1, 1, -1],
+        [1, 1, 1],
+        [1, -1, 1],
+        [-1, -1, 1],
+        [-1, 1, 1],
+    ],
+    dtype=np.float64,
 )
+CORNER_SIGNS.setflags(write=False)
 
 #: The 12 edges of a box as pairs of corner indices into :func:`box_corners` output.
 BOX_EDGES = np.array(
@@ -55,7 +54,7 @@ def box_corners(boxes: Array) -> Array:
     """
     xp = namespace(boxes)
     boxes = to_float(boxes)
-    signs = matrix_like(_CORNER_SIGNS, boxes)
+    signs = matrix_like(CORNER_SIGNS * 0.5, boxes)
     local = boxes[:, None, 3:6] * signs[None]  # (N, 8, 3)
     cos, sin = xp.cos(boxes[:, 6]), xp.sin(boxes[:, 6])
     x = local[..., 0] * cos[:, None] - local[..., 1] * sin[:, None]

@@ -19,6 +19,8 @@ from enum import IntEnum
 
 import numpy as np
 
+from cod_core.geometry.boxes import CORNER_SIGNS as BOX_CORNER_SIGNS
+
 BOX, CYLINDER, ELLIPSOID = 0, 1, 2
 
 
@@ -67,19 +69,7 @@ def rotation_x(angle: float) -> np.ndarray:
 
 # Local bounding-box corner signs, in the corner order of cod_core.geometry.box_corners (so that
 # cod_core.geometry.BOX_EDGES indexes the edges).
-CORNER_SIGNS = np.array(
-    [
-        [1, 1, -1],
-        [1, -1, -1],
-        [-1, -1, -1],
-        [-1, 1, -1],
-        [1, 1, 1],
-        [1, -1, 1],
-        [-1, -1, 1],
-        [-1, 1, 1],
-    ],
-    dtype=np.float64,
-)
+CORNER_SIGNS = BOX_CORNER_SIGNS
 
 
 @dataclass(kw_only=True)
