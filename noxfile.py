@@ -55,8 +55,15 @@ def eval_standalone(session: nox.Session) -> None:
 
 @nox.session
 def example_plugin(session: nox.Session) -> None:
-    """Install the example third-party plugin; `cod plugins` and `cod detectors` must list it."""
-    session.install(*CONSTRAINTS, "./cod-eval", "./cod-core", "./examples/cod-plugin-example")
+    """Install the example third-party plugin; `cod plugins` and `cod detectors` must list it, and
+    the detector conformance suite must pass for it (a plugin gets that suite for free)."""
+    session.install(
+        *CONSTRAINTS,
+        *TEST_REQUIREMENTS,
+        "./cod-eval",
+        "./cod-core",
+        "./examples/cod-plugin-example",
+    )
     session.run(
         "python",
         "-c",
@@ -67,6 +74,7 @@ def example_plugin(session: nox.Session) -> None:
         "assert any(d['name'] == 'bev-cluster' for d in detectors), detectors; "
         "print('example plugin listed by cod plugins and cod detectors')",
     )
+    session.run("pytest", "-q", "tests/detectors/test_conformance.py", "-k", "bev-cluster")
 
 
 @nox.session
