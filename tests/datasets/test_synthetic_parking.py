@@ -71,3 +71,22 @@ def test_layout_is_recorded_and_deterministic(parking_root, tmp_path):
 def test_unknown_layout_is_a_clear_error(tmp_path):
     with pytest.raises(ValueError, match="unknown scene layout 'mall'"):
         write_synthetic_dataset(out_dir=tmp_path, frames=1, seed=0, layout="mall")
+
+
+def test_progress_callback_counts_every_frame(tmp_path) -> None:
+    from cod_datasets.synthetic import write_synthetic_dataset
+
+    calls: list[tuple[int, int]] = []
+    write_synthetic_dataset(
+        out_dir=tmp_path / "k", frames=2, seed=1, on_frame=lambda d, t: calls.append((d, t))
+    )
+    assert calls == [(1, 2), (2, 2)]
+    calls.clear()
+    write_synthetic_dataset(
+        out_dir=tmp_path / "d",
+        format="dair-v2x-i",
+        frames=1,
+        seed=1,
+        on_frame=lambda d, t: calls.append((d, t)),
+    )
+    assert calls == [(1, 1)]

@@ -89,20 +89,32 @@ def synth_command(
     layout: str,
 ) -> None:
     """Write a synthetic dataset in the real KITTI or DAIR-V2X-I file formats."""
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
+
     from cod_datasets.synthetic import write_synthetic_dataset
 
     split = _parse_split(split_text)
     start = time.perf_counter()
+    columns = (TextColumn("synth"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
     try:
-        write_synthetic_dataset(
-            out_dir=out_dir,
-            format=fmt,
-            frames=frames,
-            seed=seed,
-            split=split,
-            png_level=png_level,
-            layout=layout,
-        )
+        with Progress(*columns, transient=True) as bar:
+            task = bar.add_task("synth", total=frames)
+            write_synthetic_dataset(
+                out_dir=out_dir,
+                format=fmt,
+                frames=frames,
+                seed=seed,
+                split=split,
+                png_level=png_level,
+                layout=layout,
+                on_frame=lambda done, _total: bar.update(task, completed=done),
+            )
     except ValueError as exc:
         raise click.ClickException(str(exc)) from None
     elapsed = time.perf_counter() - start

@@ -10,6 +10,7 @@ real dataset's calibration is known to be imprecise (DAIR-V2X #57). The exact ex
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -83,6 +84,7 @@ def write_dair_dataset(
     splits: dict[str, list[int]],
     calibration_error_deg: float = 0.5,
     calibration_error_m: float = 0.05,
+    on_frame: Callable[[int, int], None] | None = None,
     **scene_options: object,
 ) -> Path:
     """Write a synthetic DAIR-V2X-I dataset (see the module docstring); returns ``out``."""
@@ -141,6 +143,8 @@ def write_dair_dataset(
                 "label_lidar_std_path": f"label/virtuallidar/{fid}.json",
             }
         )
+        if on_frame is not None:
+            on_frame(index + 1, frames)
     atomic_write_text(out / "data_info.json", json.dumps(info, indent=1) + "\n")
     split_ids = {name: [f"{i:06d}" for i in idx] for name, idx in splits.items()}
     atomic_write_text(out / "split_data.json", json.dumps(split_ids, indent=1) + "\n")

@@ -11,7 +11,7 @@ Every file is written atomically, and the same ``seed`` gives byte-identical fil
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import cv2
@@ -117,6 +117,7 @@ def write_synthetic_dataset(
     seed: int,
     split: Mapping[str, int] | None = None,
     png_level: int = 0,
+    on_frame: Callable[[int, int], None] | None = None,
     **scene_options: object,
 ) -> Path:
     """Generate ``frames`` frames and write them in ``format``; returns the dataset root.
@@ -129,6 +130,7 @@ def write_synthetic_dataset(
         split: frames per split in id order, e.g. ``{"train": 8, "val": 2}``; a ``"test"`` split
             of a KITTI dataset goes to ``testing/`` without labels. Default: 80 % train, rest val.
         png_level: zlib level of the KITTI PNG images (:func:`png_params`; 0: not compressed).
+        on_frame: called as ``on_frame(done, total)`` after each frame is written (progress bars).
         scene_options: :class:`SceneOptions` fields and :class:`PlacementCounts` fields
             (``cars=(2, 6)``, ``pedestrians=(0, 3)``, ``cross_prob=0.5``, ...); DAIR also takes
             ``calibration_error_deg`` and ``calibration_error_m``.
@@ -143,9 +145,12 @@ def write_synthetic_dataset(
             raise ValueError("png_level applies to the KITTI format (DAIR images are JPEG)")
         from cod_datasets.synthetic.dair_writer import write_dair_dataset
 
-        return write_dair_dataset(out=out, frames=frames, seed=seed, splits=splits, **scene_options)
+        return write_dair_dataset(
+            out=out, frames=frames, seed=seed, splits=splits, on_frame=on_frame, **scene_options
+        )
     options = SceneOptions.from_kwargs(**scene_options)
     rig = kitti_rig()
+    done = 0
     for name, indices in splits.items():
         folder = out / ("testing" if name == "test" else "training")
         for index in indices:
@@ -158,6 +163,9 @@ def write_synthetic_dataset(
                 labelled=name != "test",
                 png_level=png_level,
             )
+            done += 1
+            if on_frame is not None:
+                on_frame(done, frames)
     for name, indices in splits.items():
         atomic_write_text(out / "ImageSets" / f"{name}.txt", "".join(f"{i:06d}\n" for i in indices))
     write_meta(
