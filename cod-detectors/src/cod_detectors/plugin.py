@@ -37,4 +37,7 @@ def cod_register_commands(cli) -> None:
         from cod_core.cli.bench import print_rows
         from cod_detectors.benchmark import run_benchmark
 
-        print_rows("3D detectors on CPU", run_benchmark(quick=quick))
+        rows = run_benchmark(quick=quick)
+        cloud = rows[0].get("cloud", "") if rows else ""
+        columns = ["detector", "preset", "voxelize_ms", "forward_ms", "parameters", "error"]
+        print_rows(f"3D detectors on CPU, {cloud}", rows, columns=columns)
