@@ -128,7 +128,11 @@ def render_frame_view(frame: Frame) -> np.ndarray:
     boxes = np.zeros((0, 7)) if frame.annotations is None else np.asarray(frame.annotations.boxes3d)
     far = max(float(boxes[:, 0].max()) + 8 if len(boxes) else 0.0, 50.0)
     x_range = (min(-5.0, float(boxes[:, 0].min()) - 5) if len(boxes) else -5.0, min(far, 160.0))
-    bev = draw_bev(frame, colours, width=width, height=max(360, width * 3 // 10), x_range=x_range)
+    # Tall enough that every labelled object fits (lateral reach + 4 m), between 360 px and square.
+    half_width = max(12.0, float(np.abs(boxes[:, 1]).max()) + 4.0) if len(boxes) else 12.0
+    scale = width / (x_range[1] - x_range[0])
+    height = int(np.clip(2 * half_width * scale, max(360, width * 3 // 10), width))
+    bev = draw_bev(frame, colours, width=width, height=height, x_range=x_range)
     panels = [bev] if frame.image is None else [draw_camera(frame, colours), bev]
     title = np.full((22, width, 3), 0, np.uint8)
     cv2.putText(
