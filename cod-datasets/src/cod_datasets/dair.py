@@ -51,7 +51,7 @@ from cod_core.geometry import (
 )
 from cod_core.structures import Annotations, Frame
 from cod_datasets.augmentation import AugmentationConfig
-from cod_datasets.fileio import image_size_from_header, read_image_rgb
+from cod_datasets.fileio import dataset_root, image_size_from_header, read_image_rgb
 from cod_datasets.frame_sequence import FrameSequence
 from cod_datasets.labels import DEFAULT_CLASSES, class_labels
 from cod_datasets.pcd import read_pcd
@@ -178,9 +178,7 @@ class DairV2XIDataset(FrameSequence):
             calibration_noise=calibration_noise,
             augment=augment,
         )
-        self.root = Path(root)
-        if not self.root.is_dir():
-            raise CodInputError("dataset root not found", path=self.root)
+        self.root = dataset_root(root)
         self.split, self.class_merge, self.lidar_only = split, class_merge, lidar_only
         self.use_true_calibration, self.drop_invalid_points = (
             use_true_calibration,

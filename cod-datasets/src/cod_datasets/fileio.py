@@ -20,6 +20,14 @@ _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
+def dataset_root(root: str | os.PathLike[str]) -> Path:
+    """``root`` as a Path; a one-line :class:`CodInputError` when the folder does not exist."""
+    path = Path(root)
+    if not path.is_dir():
+        raise CodInputError("dataset root not found", path=path)
+    return path
+
+
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes | memoryview | np.ndarray) -> None:
     """Write ``data`` (bytes or a contiguous array's buffer, written as is) to ``path`` through a
     temporary file in the same folder and ``os.replace``."""

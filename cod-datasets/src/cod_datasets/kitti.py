@@ -22,7 +22,12 @@ from cod_core.errors import CodInputError
 from cod_core.geometry import Calibration, CalibrationNoise
 from cod_core.structures import Annotations, Frame
 from cod_datasets.augmentation import AugmentationConfig
-from cod_datasets.fileio import image_size_from_header, read_image_rgb, read_velodyne_bin
+from cod_datasets.fileio import (
+    dataset_root,
+    image_size_from_header,
+    read_image_rgb,
+    read_velodyne_bin,
+)
 from cod_datasets.frame_sequence import FrameSequence
 from cod_datasets.labels import DEFAULT_CLASSES, annotations_from_rows, read_kitti_label
 
@@ -94,9 +99,7 @@ class KittiDataset(FrameSequence):
             calibration_noise=calibration_noise,
             augment=augment,
         )
-        self.root = Path(root)
-        if not self.root.is_dir():
-            raise CodInputError("dataset root not found", path=self.root)
+        self.root = dataset_root(root)
         self.split = split
         self.folder = self.root / split_folder(split)
         self.lidar_only = lidar_only
