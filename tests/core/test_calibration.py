@@ -128,3 +128,119 @@ def test_rotation_angles_round_trip() -> None:
         R @ np.swapaxes(R, -1, -2), np.broadcast_to(np.eye(3), R.shape), atol=1e-12
     )
     np.testing.assert_allclose(angles_from_rotation(R), angles, atol=1e-12)
+
+
+def _kitti_text_with(replace: dict[str, str] | None = None, extra: str = "") -> str:
+    """The toy calibration as KITTI text, with whole lines replaced by key and lines appended."""
+    lines = kitti_like_calibration().to_kitti_text().splitlines()
+    replace = replace or {}
+    lines = [replace.get(line.split(":")[0], line) for line in lines]
+    return "\n".join(lines) + "\n" + extra
+
+
+_SINGULAR_R0 = "R0_rect: " + " ".join(["1", "0", "0", "0", "1", "0", "0", "0", "0"])
+_ZERO_TR = "Tr_velo_to_cam: " + " ".join(["0"] * 9 + ["0.1", "0.2", "0.3"])
+_ZERO_P2 = "P2: " + " ".join(["0"] * 12)
+
+
+@pytest.mark.parametrize(
+    "text,message",
+    [
+        (_kitti_text_with(extra="P2: " + " ".join(["1"] * 12) + "\n"), r"key 'P2' given twice"),
+        (_kitti_text_with(extra="Tr_imu_to_velo: 1\n"), r"key 'Tr_imu_to_velo' given twice"),
+        (
+            _kitti_text_with(extra="R_rect: 1 0 0 0 1 0 0 0 1\n"),
+            r"key 'R0_rect' given twice \(as 'R0_rect' and 'R_rect'\)",
+        ),
+        (_kitti_text_with({"R0_rect": _SINGULAR_R0}), r"key 'R0_rect' is singular"),
+        (_kitti_text_with({"Tr_velo_to_cam": _ZERO_TR}), r"key 'Tr_velo_to_cam' is singular"),
+        (_kitti_text_with({"P2": _ZERO_P2}), r"key 'P2' is singular"),
+    ],
+    ids=[
+        "duplicate-P2",
+        "duplicate-other-key",
+        "duplicate-alias",
+        "singular-R0",
+        "zero-Tr",
+        "zero-P2",
+    ],
+)
+def test_bad_kitti_calibration_is_one_line(tmp_path: Path, text: str, message: str) -> None:
+    path = _write_kitti(tmp_path, text)
+    with pytest.raises(CodInputError, match=message) as info:
+        Calibration.from_kitti_file(path)
+    assert "\n" not in str(info.value) and str(path) in str(info.value)
+
+
+def test_duplicate_key_names_both_lines(tmp_path: Path) -> None:
+    text = _kitti_text_with(extra="P2: " + " ".join(["1"] * 12) + "\n")
+    path = _write_kitti(tmp_path, text)
+    with pytest.raises(CodInputError, match=r"\(lines 3 and 8\)"):
+        Calibration.from_kitti_file(path)
+
+
+def _dair_pair(tmp_path: Path, *, intrinsic: str, extrinsic: str) -> tuple[Path, Path]:
+    (tmp_path / "i.json").write_text(intrinsic)
+    (tmp_path / "e.json").write_text(extrinsic)
+    return tmp_path / "i.json", tmp_path / "e.json"
+
+
+_K = json.dumps({"cam_K": [2000.0, 0, 960, 0, 2000.0, 540, 0, 0, 1]})
+_ROT = [[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]]
+_EXTRINSIC = json.dumps({"rotation": _ROT, "translation": [[0.0], [1.0], [2.0]]})
+
+
+@pytest.mark.parametrize(
+    "intrinsic,extrinsic,bad,message",
+    [
+        (
+            _K,
+            json.dumps({"rotation": [[0.0] * 3] * 3, "translation": [[0.0], [1.0], [2.0]]}),
+            "e.json",
+            r"key 'rotation' is singular",
+        ),
+        (
+            _K,
+            '{"rotation": ' + json.dumps(_ROT) + ', "translation": [[0], [1], [2]], '
+            '"translation": [[5], [5], [5]]}',
+            "e.json",
+            r"key 'translation' given twice",
+        ),
+        (
+            '{"cam_K": [1,0,0,0,1,0,0,0,1], "cam_K": [2,0,0,0,2,0,0,0,1]}',
+            _EXTRINSIC,
+            "i.json",
+            r"key 'cam_K' given twice",
+        ),
+        (json.dumps({"cam_K": [0.0] * 9}), _EXTRINSIC, "i.json", r"key 'cam_K' is singular"),
+    ],
+    ids=["zero-rotation", "duplicate-translation", "duplicate-cam_K", "zero-cam_K"],
+)
+def test_bad_dair_calibration_is_one_line(
+    tmp_path: Path, intrinsic: str, extrinsic: str, bad: str, message: str
+) -> None:
+    i, e = _dair_pair(tmp_path, intrinsic=intrinsic, extrinsic=extrinsic)
+    with pytest.raises(CodInputError, match=message) as info:
+        Calibration.from_dair_json(intrinsic_path=i, extrinsic_path=e)
+    text = str(info.value)
+    assert "\n" not in text and text.startswith(str(tmp_path / bad))
+
+
+def test_good_dair_calibration_still_reads(tmp_path: Path) -> None:
+    i, e = _dair_pair(tmp_path, intrinsic=_K, extrinsic=_EXTRINSIC)
+    calib = Calibration.from_dair_json(intrinsic_path=i, extrinsic_path=e)
+    np.testing.assert_allclose(calib.rect_to_velo @ calib.velo_to_rect, np.eye(4), atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["directory", "loop", "dangling"])
+def test_calibration_path_that_is_not_a_file(tmp_path: Path, kind: str) -> None:
+    path = tmp_path / "000042.txt"
+    if kind == "directory":
+        path.mkdir()
+    elif kind == "loop":
+        path.symlink_to(path)
+    else:
+        path.symlink_to(tmp_path / "missing.txt")
+    with pytest.raises(CodInputError) as info:
+        Calibration.from_kitti_file(path)
+    assert "\n" not in str(info.value) and str(info.value).startswith(str(path))

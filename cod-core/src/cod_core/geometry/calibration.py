@@ -42,6 +42,31 @@ def _as_matrix(value: Any, shape: tuple[int, int], *, key: str, path: str | None
     return array
 
 
+#: Smallest |determinant| accepted for the 3x3 rotations and the camera matrix: a singular one
+#: (an all-zero DAIR rotation, a zeroed R0_rect) cannot be inverted, and every box or point
+#: mapped through it would be wrong.
+_MIN_ABS_DET = 1e-6
+
+
+def _check_invertible(matrix: np.ndarray, *, key: str, path: str | None) -> None:
+    det = float(np.linalg.det(matrix))
+    if not abs(det) >= _MIN_ABS_DET:
+        raise CodInputError(
+            f"key {key!r} is singular (determinant {det:.3g}); a rotation has determinant 1",
+            path=path,
+        )
+
+
+def _unique_pairs(pairs: list[tuple[str, Any]], path: str | PathLike[str]) -> dict[str, Any]:
+    """``json`` object hook: a key given twice in one object is an error (json keeps the last)."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise CodInputError(f"key {key!r} given twice", path=path)
+        out[key] = value
+    return out
+
+
 @dataclass(frozen=True, kw_only=True, eq=False)
 class Calibration:
     """One frame's calibration.
@@ -65,6 +90,9 @@ class Calibration:
             matrix = _as_matrix(getattr(self, key), shape, key=key, path=self.source).copy()
             matrix.setflags(write=False)
             object.__setattr__(self, key, matrix)
+        _check_invertible(self.R0_rect, key="R0_rect", path=self.source)
+        _check_invertible(self.Tr_velo_to_cam[:, :3], key="Tr_velo_to_cam", path=self.source)
+        _check_invertible(self.P2[:, :3], key="P2", path=self.source)
         if self.image_size is not None:
             h, w = (int(v) for v in self.image_size)
             if h <= 0 or w <= 0:
@@ -78,8 +106,14 @@ class Calibration:
     def from_kitti_text(
         cls, text: str, *, source: str | None = None, image_size: tuple[int, int] | None = None
     ) -> Calibration:
-        """Parse the text of a KITTI ``calib/*.txt`` file (``KEY: v1 v2 ...`` per line)."""
+        """Parse the text of a KITTI ``calib/*.txt`` file (``KEY: v1 v2 ...`` per line).
+
+        A key given twice (or under two of its spellings, ``R0_rect`` and ``R_rect``) is an
+        error, as is a singular ``R0_rect``, ``Tr_velo_to_cam`` rotation or ``P2`` camera
+        matrix.
+        """
         values: dict[str, list[str]] = {}
+        first_line: dict[str, int] = {}
         for number, raw in enumerate(text.splitlines(), start=1):
             line = raw.strip()
             if not line:
@@ -89,14 +123,25 @@ class Calibration:
                     f"line {number} is not 'KEY: values': {line[:60]!r}", path=source
                 )
             key, rest = line.split(":", 1)
-            values[key.strip()] = rest.split()
+            key = key.strip()
+            if key in values:
+                raise CodInputError(
+                    f"key {key!r} given twice (lines {first_line[key]} and {number})", path=source
+                )
+            values[key], first_line[key] = rest.split(), number
         # Some KITTI-derived sets spell the keys R_rect / Tr_velo_cam.
         aliases = {"R0_rect": ("R_rect",), "Tr_velo_to_cam": ("Tr_velo_cam",)}
         parsed: dict[str, np.ndarray] = {}
         for key, shape in _REQUIRED_KITTI_KEYS.items():
-            found = next((k for k in (key, *aliases.get(key, ())) if k in values), None)
-            if found is None:
+            spellings = [k for k in (key, *aliases.get(key, ())) if k in values]
+            if not spellings:
                 raise CodInputError(f"missing key {key!r}", path=source)
+            if len(spellings) > 1:
+                raise CodInputError(
+                    f"key {key!r} given twice (as {' and '.join(map(repr, spellings))})",
+                    path=source,
+                )
+            found = spellings[0]
             parsed[key] = _as_matrix(values[found], shape, key=key, path=source)
         return cls(**parsed, image_size=image_size, source=source)
 
@@ -112,6 +157,8 @@ class Calibration:
             raise CodInputError("calibration file not found", path=path) from None
         except UnicodeDecodeError:
             raise CodInputError("calibration file is not UTF-8 text", path=path) from None
+        except OSError as exc:
+            raise CodInputError(_os_problem("calibration", exc), path=path) from None
         return cls.from_kitti_text(text, source=str(path), image_size=image_size)
 
     @classmethod
@@ -125,7 +172,8 @@ class Calibration:
         """Read DAIR-V2X-I ``calib/camera_intrinsic/{id}.json`` (``cam_K``, row-major 3×3) and
         ``calib/virtuallidar_to_camera/{id}.json`` (``rotation`` 3×3, ``translation`` 3×1).
 
-        DAIR images are undistorted, so ``P2 = [K | 0]`` and ``R0_rect = I``.
+        DAIR images are undistorted, so ``P2 = [K | 0]`` and ``R0_rect = I``. A key given twice
+        in one JSON object, a singular ``rotation`` or ``cam_K`` is an error naming its file.
         """
         intrinsic = _read_json(intrinsic_path)
         extrinsic = _read_json(extrinsic_path)
@@ -138,6 +186,8 @@ class Calibration:
             if key not in transform:
                 raise CodInputError(f"missing key {key!r}", path=extrinsic_path)
         R = _as_matrix(transform["rotation"], (3, 3), key="rotation", path=str(extrinsic_path))
+        _check_invertible(R, key="rotation", path=str(extrinsic_path))
+        _check_invertible(K, key="cam_K", path=str(intrinsic_path))
         t = _as_matrix(
             transform["translation"], (3, 1), key="translation", path=str(extrinsic_path)
         )
@@ -209,14 +259,23 @@ class Calibration:
 def _read_json(path: str | PathLike[str]) -> dict[str, Any]:
     try:
         with open(path, encoding="utf-8") as handle:
-            data = json.load(handle)
+            data = json.load(handle, object_pairs_hook=lambda pairs: _unique_pairs(pairs, path))
     except FileNotFoundError:
         raise CodInputError("calibration file not found", path=path) from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise CodInputError(f"not valid JSON ({exc})", path=path) from None
+    except OSError as exc:
+        raise CodInputError(_os_problem("calibration", exc), path=path) from None
     if not isinstance(data, dict):
         raise CodInputError("expected a JSON object at the top level", path=path)
     return data
+
+
+def _os_problem(what: str, exc: OSError) -> str:
+    """One line for an unreadable path: a folder, a symlink loop, no permission, ..."""
+    if isinstance(exc, IsADirectoryError):
+        return f"{what} path is a directory, not a file"
+    return f"{what} file unreadable ({exc.strerror or type(exc).__name__})"
 
 
 def rotation_from_angles(angles: np.ndarray) -> np.ndarray:
