@@ -19,6 +19,8 @@ def rtdetr_targets(batch: Batch) -> list[DetectionTarget]:
 
     Boxes go original pixels → input pixels (``batch.image_scale``/``image_offset``) → normalized
     cxcywh by the input width and height, clipped to the image; degenerate boxes are dropped.
+    Each target's ``annotation_index (M,)`` holds the row in ``batch.targets[b]`` it came from
+    (target ``j`` of sample ``b`` is annotation ``annotation_index[j]``).
     """
     if batch.images is None:
         raise ValueError("rtdetr_targets: the batch has no images (LiDAR-only frames)")
@@ -30,12 +32,17 @@ def rtdetr_targets(batch: Batch) -> list[DetectionTarget]:
     )
     targets = []
     for index, sample_targets in enumerate(batch.targets):
-        trainable = sample_targets.to_tensors(batch.images.device).trainable
-        boxes = batch.boxes_to_input_pixels(trainable.boxes2d, index) / scale
+        annotations = sample_targets.to_tensors(batch.images.device)
+        rows = (annotations.labels >= 0).nonzero().flatten()
+        boxes = batch.boxes_to_input_pixels(annotations.boxes2d[rows], index) / scale
         boxes = boxes.clamp(0.0, 1.0)
         keep = (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
         targets.append(
-            DetectionTarget(boxes=box_xyxy_to_cxcywh(boxes[keep]), labels=trainable.labels[keep])
+            DetectionTarget(
+                boxes=box_xyxy_to_cxcywh(boxes[keep]),
+                labels=annotations.labels[rows][keep],
+                annotation_index=rows[keep],
+            )
         )
     return targets
 

@@ -27,6 +27,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from .box_ops import box_cxcywh_to_xyxy, elementwise_box_iou, elementwise_generalized_box_iou
+from .distributed import average_count
 from .matcher import HungarianMatcher, MatchIndices
 from .outputs import DenoisingMeta, RTDETROutput
 from .targets import DetectionTarget, as_detection_targets
@@ -44,12 +45,17 @@ def denoising_match_indices(meta: DenoisingMeta, targets: list[DetectionTarget])
 
 
 class RTDETRCriterion:
-    """``criterion(outputs, targets, extra_indices=None, match_extra=True) -> dict[str, Tensor]``.
+    """``criterion(outputs, targets, extra_indices=None, match_extra=True, topk_targets=None)``
+    ``-> dict[str, Tensor]``.
 
     ``targets`` as for the model (dicts or objects with ``boxes``/``labels``). For the
     extra queries, ``extra_indices`` (per image ``(query_index, target_index)`` int64) gives
     the assignment; without it they are Hungarian-matched when ``match_extra`` is True, and
     left out of the loss otherwise. Unassigned extra queries are trained towards background.
+    ``topk_targets`` (same layout as ``targets``), when given, are what the top-k and encoder
+    queries are matched against (COD: only the objects no extra query claimed), normalized by
+    their own count; denoising and extra queries always use ``targets``. Object counts are
+    averaged over ranks under torch.distributed.
     """
 
     def __init__(
@@ -117,14 +123,21 @@ class RTDETRCriterion:
         *,
         extra_indices: MatchIndices | None = None,
         match_extra: bool = True,
+        topk_targets: Sequence[Any] | None = None,
     ) -> dict[str, Tensor]:
+        device = outputs.logits.device
+        batch_size = outputs.logits.shape[0]
         targets = as_detection_targets(
-            targets,
-            batch_size=outputs.logits.shape[0],
-            num_classes=self.num_classes,
-            device=outputs.logits.device,
+            targets, batch_size=batch_size, num_classes=self.num_classes, device=device
         )
-        num_boxes = float(max(sum(len(t) for t in targets), 1))
+        num_boxes = average_count(sum(len(t) for t in targets), device)
+        if topk_targets is None:
+            topk, num_topk = targets, num_boxes
+        else:
+            topk = as_detection_targets(
+                topk_targets, batch_size=batch_size, num_classes=self.num_classes, device=device
+            )
+            num_topk = average_count(sum(len(t) for t in topk), device)
         losses: dict[str, Tensor] = {}
 
         def add(group: dict[str, Tensor], suffix: str) -> None:
@@ -134,14 +147,12 @@ class RTDETRCriterion:
         layers = outputs.decoder.num_layers
         for i in range(layers):
             logits, boxes = outputs.decoder.layer(i)
-            indices = self.matcher(logits, boxes, targets)
+            indices = self.matcher(logits, boxes, topk)
             suffix = "" if i == layers - 1 else f"_aux_{i}"
-            add(self.group_losses(logits, boxes, targets, indices, num_boxes), suffix)
+            add(self.group_losses(logits, boxes, topk, indices, num_topk), suffix)
         logits, boxes = outputs.encoder.layer(0)
         add(
-            self.group_losses(
-                logits, boxes, targets, self.matcher(logits, boxes, targets), num_boxes
-            ),
+            self.group_losses(logits, boxes, topk, self.matcher(logits, boxes, topk), num_topk),
             "_enc",
         )
 
@@ -150,10 +161,12 @@ class RTDETRCriterion:
             indices = denoising_match_indices(meta, targets)
             for i in range(outputs.denoising.num_layers):
                 logits, boxes = outputs.denoising.layer(i)
-                add(
-                    self.group_losses(logits, boxes, targets, indices, num_boxes * meta.num_groups),
-                    f"_dn_{i}",
+                group = self.group_losses(
+                    logits, boxes, targets, indices, num_boxes * meta.num_groups
                 )
+                if not meta.has_objects:  # padded group of an object-free batch
+                    group = {name: value * 0.0 for name, value in group.items()}
+                add(group, f"_dn_{i}")
 
         extra = outputs.extra
         if extra is None and extra_indices is not None:
@@ -161,7 +174,9 @@ class RTDETRCriterion:
         if extra is not None and (extra_indices is not None or match_extra):
             if extra_indices is not None:
                 self._check_indices(extra_indices, targets, extra.logits.shape[2], extra.valid)
-                num_pairs = float(max(sum(int(q.numel()) for q, _ in extra_indices), 1))
+                num_pairs = average_count(
+                    sum(int(q.numel()) for q, _ in extra_indices), outputs.logits.device
+                )
             for i in range(extra.num_layers):
                 logits, boxes = extra.layer(i)
                 if extra_indices is None:

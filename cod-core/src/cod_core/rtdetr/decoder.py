@@ -18,6 +18,7 @@ from .attention_mask import build_self_attention_mask
 from .box_ops import inverse_sigmoid
 from .deformable_attention import MSDeformableAttention
 from .denoising import build_denoising_queries
+from .distributed import is_distributed
 from .mlp import MLP
 from .outputs import ExtraQueries, QueryGroupOutput, RTDETROutput
 from .query_selection import QuerySelection, prior_prob_bias
@@ -93,7 +94,8 @@ class RTDETRDecoder(nn.Module):
         anchor_grid_size, anchor_eps: query-selection anchors (0.05, 0.01).
 
     ``forward(feats, targets=None, extra=None) -> RTDETROutput`` (see :class:`RTDETROutput`).
-    Denoising queries are added only in training mode and only when ``targets`` are given.
+    Denoising queries are added only in training mode and only when ``targets`` are given
+    (for a batch without objects, only under torch.distributed: see ``pad_empty_denoising``).
     """
 
     def __init__(
@@ -122,6 +124,9 @@ class RTDETRDecoder(nn.Module):
         self.num_denoising = num_denoising
         self.label_noise_ratio = label_noise_ratio
         self.box_noise_scale = box_noise_scale
+        #: denoising on a batch without objects: None = only under torch.distributed (padded,
+        #: zero-weighted, same graph on every rank); True / False to force.
+        self.pad_empty_denoising: bool | None = None
         self.input_proj = nn.ModuleList(
             nn.Sequential(nn.Conv2d(c, hidden_dim, 1, bias=False), nn.BatchNorm2d(hidden_dim))
             for c in in_channels
@@ -203,6 +208,9 @@ class RTDETRDecoder(nn.Module):
                 num_denoising=self.num_denoising,
                 label_noise_ratio=self.label_noise_ratio,
                 box_noise_scale=self.box_noise_scale,
+                pad_empty=self.pad_empty_denoising
+                if self.pad_empty_denoising is not None
+                else is_distributed(),
             )
         num_dn = 0 if denoising is None else denoising.meta.num_queries
         if denoising is not None:

@@ -68,18 +68,25 @@ def build_denoising_queries(
     label_noise_ratio: float = 0.5,
     box_noise_scale: float = 1.0,
     generator: torch.Generator | None = None,
+    pad_empty: bool = False,
 ) -> DenoisingQueries | None:
     """Noised ground-truth queries in ``max(1, num_denoising // max_gt)`` groups.
 
-    Returns None when ``num_denoising <= 0`` or no image of the batch has an object.
-    ``class_embed`` maps labels ``0..num_classes`` (the last one padding) to ``(D,)``.
+    Returns None when ``num_denoising <= 0``, and when no image of the batch has an object
+    unless ``pad_empty``: then one padded slot per group stands in for the missing objects
+    (``meta.has_objects`` False), so the batch runs the same graph as any other — what
+    distributed training needs (every rank must use every parameter); the criterion weights
+    such a group's losses by zero. ``class_embed`` maps labels ``0..num_classes`` (the last
+    one padding) to ``(D,)``.
     """
     if num_denoising <= 0:
         return None
     counts = [len(t) for t in targets]
     max_gt = max(counts, default=0)
-    if max_gt == 0:
+    has_objects = max_gt > 0
+    if not has_objects and not pad_empty:
         return None
+    max_gt = max(max_gt, 1)
     device = targets[0].boxes.device
     b = len(targets)
     num_groups = max(1, num_denoising // max_gt)
@@ -127,6 +134,7 @@ def build_denoising_queries(
         group_size=group_size,
         num_queries=total,
         positive_index=positive_index,
+        has_objects=has_objects,
     )
     return DenoisingQueries(
         content=class_embed(labels), reference_logits=reference_logits, labels=labels, meta=meta

@@ -24,7 +24,9 @@ class RTDETRInputError(ValueError):
 class RTDETR(nn.Module):
     """RT-DETR (Zhao et al., "DETRs Beat YOLOs on Real-time Object Detection", CVPR 2024).
 
-    ``forward(images, targets=None, extra=None) -> RTDETROutput``
+    ``forward(images, targets=None, extra=None) -> RTDETROutput`` is
+    ``decode(encode(images), targets, extra, image_size=(H, W))``; the two steps are public so
+    that query content can depend on the image features.
 
     Args:
         images: ``(B, 3, H, W)`` float RGB in ``[0, 1]`` (no mean/std normalization, as in
@@ -85,25 +87,48 @@ class RTDETR(nn.Module):
         if h % 32 or w % 32:
             raise RTDETRInputError(f"RT-DETR input H and W must be divisible by 32, got {h}×{w}")
 
+    def encode(self, images: Tensor) -> list[Tensor]:
+        """Backbone + hybrid encoder: ``images (B, 3, H, W)`` → one feature map per level,
+        ``(B, hidden_dim, H / s, W / s)`` for the strides ``s`` of the backbone (finest first).
+
+        The maps are the image memory the decoder reads; a caller (COD's query builder) may
+        also sample them before :meth:`decode`.
+        """
+        self._check_images(images)
+        return self.encoder(self.backbone(images))
+
+    def decode(
+        self,
+        feats: list[Tensor],
+        targets: Sequence[Any] | None = None,
+        extra: ExtraQueries | None = None,
+        *,
+        image_size: tuple[int, int],
+    ) -> RTDETROutput:
+        """Decoder on the maps of :meth:`encode`; ``image_size`` is the input ``(H, W)``.
+
+        ``targets`` and ``extra`` as for :meth:`forward`.
+        """
+        checked = None
+        if targets is not None:
+            checked = as_detection_targets(
+                targets,
+                batch_size=feats[0].shape[0],
+                num_classes=self.num_classes,
+                device=feats[0].device,
+            )
+        return self.decoder(feats, checked, extra, image_size=image_size)
+
     def forward(
         self,
         images: Tensor,
         targets: Sequence[Any] | None = None,
         extra: ExtraQueries | None = None,
     ) -> RTDETROutput:
-        self._check_images(images)
-        checked = None
-        if targets is not None:
-            checked = as_detection_targets(
-                targets,
-                batch_size=images.shape[0],
-                num_classes=self.num_classes,
-                device=images.device,
-            )
-        feats = self.encoder(self.backbone(images))
-        return self.decoder(
-            feats, checked, extra, image_size=(int(images.shape[-2]), int(images.shape[-1]))
-        )
+        """:meth:`encode` then :meth:`decode`."""
+        feats = self.encode(images)
+        size = (int(images.shape[-2]), int(images.shape[-1]))
+        return self.decode(feats, targets, extra, image_size=size)
 
     def fuse_repvgg(self) -> RTDETR:
         """Fuse every RepVGG block for inference (call in eval mode; irreversible)."""

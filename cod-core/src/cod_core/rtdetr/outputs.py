@@ -113,13 +113,16 @@ class DenoisingMeta:
     group are positives (small noise), the next ``max_gt`` negatives (large noise).
     ``positive_index[b]`` holds, group-major, the positive query of each real object of image
     ``b`` (length ``num_objects_b * num_groups``); the matching target index is
-    ``arange(num_objects_b)`` repeated ``num_groups`` times.
+    ``arange(num_objects_b)`` repeated ``num_groups`` times. ``has_objects`` is False for
+    the padded groups of a batch without any object (distributed training runs them so every
+    rank has the same graph; their losses weigh zero).
     """
 
     num_groups: int
     group_size: int
     num_queries: int
     positive_index: list[Tensor]
+    has_objects: bool = True
 
 
 @dataclass(kw_only=True)

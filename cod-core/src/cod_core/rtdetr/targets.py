@@ -23,10 +23,17 @@ class TargetError(ValueError):
 
 @dataclass(kw_only=True)
 class DetectionTarget:
-    """``boxes (M, 4)`` normalized cxcywh in the input image, ``labels (M,)`` int64."""
+    """``boxes (M, 4)`` normalized cxcywh in the input image, ``labels (M,)`` int64.
+
+    ``annotation_index (M,)`` int64, when set, is the row of each target in the sample's
+    full :class:`~cod_core.structures.Annotations` (what
+    :func:`~cod_core.rtdetr.batch_adapter.rtdetr_targets` keeps, maps back), so a caller's
+    assignment to annotations translates into criterion target indices.
+    """
 
     boxes: Tensor
     labels: Tensor
+    annotation_index: Tensor | None = None
 
     def __len__(self) -> int:
         return int(self.labels.shape[0])
