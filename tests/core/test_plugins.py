@@ -12,7 +12,7 @@ import pytest
 from click.testing import CliRunner
 
 import cod_core.plugins.manager as manager
-from cod_core.cli.main import cli
+from cod_core.cli.main import build_cli, cli
 from cod_core.errors import UnknownPluginError
 from cod_core.plugins import DetectorSpec, PluginRegistry, get_detector, hookimpl, list_detectors
 
@@ -154,7 +154,7 @@ def test_cli_version_and_help() -> None:
         assert command in result.output
 
 
-def test_plugin_command_appears_in_help(cod_plugin, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_plugin_command_appears_in_help(cod_plugin) -> None:
     import click
 
     class Commands:
@@ -166,10 +166,8 @@ def test_plugin_command_appears_in_help(cod_plugin, monkeypatch: pytest.MonkeyPa
                 click.echo("hello from a plugin")
 
     cod_plugin(Commands, name="commands")
-    monkeypatch.setattr(cli, "_plugins_added", False)
-    try:
-        result = CliRunner().invoke(cli, ["hello-plugin"])
-        assert result.exit_code == 0 and "hello from a plugin" in result.output
-        assert "hello-plugin" in CliRunner().invoke(cli, ["--help"]).output
-    finally:
-        cli.commands.pop("hello-plugin", None)
+    fresh = build_cli()  # a new tree: the process-wide one has its plugin commands already
+    result = CliRunner().invoke(fresh, ["hello-plugin"])
+    assert result.exit_code == 0 and "hello from a plugin" in result.output
+    assert "hello-plugin" in CliRunner().invoke(fresh, ["--help"]).output
+    assert "hello-plugin" not in cli.commands

@@ -31,13 +31,21 @@ def cod_register_commands(cli) -> None:
         return
 
     @bench.command("detectors")
-    @click.option("--quick", is_flag=True, help="Fewer repetitions and only the tiny presets.")
+    @click.option(
+        "--quick",
+        is_flag=True,
+        help="Only the tiny presets, 3 runs each (default: every preset, 5 runs).",
+    )
     def bench_detectors(quick: bool) -> None:
         """Latency of every registered detector and preset on a ~120,000-point cloud (CPU)."""
-        from cod_core.cli.bench import print_rows
+        from cod_core.cli.bench import run_and_print
         from cod_detectors.benchmark import run_benchmark
 
-        rows = run_benchmark(quick=quick)
-        cloud = rows[0].get("cloud", "") if rows else ""
-        columns = ["detector", "preset", "voxelize_ms", "forward_ms", "parameters", "error"]
-        print_rows(f"3D detectors on CPU, {cloud}", rows, columns=columns)
+        columns = ["detector", "preset", "voxelize_ms", "forward_ms", "runs", "parameters", "error"]
+        run_and_print(
+            lambda progress: run_benchmark(quick=quick, progress=progress),
+            title=lambda rows: (
+                f"3D detectors on CPU (median ms), {rows[0]['cloud'] if rows else ''}"
+            ),
+            columns=columns,
+        )

@@ -1,4 +1,9 @@
-"""``cod``: the command line of COD. Plugins add sub-commands through ``cod_register_commands``."""
+"""``cod``: the command line of COD. Plugins add sub-commands through ``cod_register_commands``.
+
+:func:`build_cli` makes an independent command tree (core commands plus, on first use, every
+plugin's); ``cli`` is the one the ``cod`` script runs. A plugin command never replaces a core
+command or an earlier plugin's (see :mod:`cod_core.plugins.manager`).
+"""
 
 from __future__ import annotations
 
@@ -9,11 +14,12 @@ import click
 from rich.console import Console
 from rich.table import Table
 
-from cod_core.cli.bench import bench
+from cod_core.cli.bench import make_bench_group
 from cod_core.cli.run import run
 from cod_core.plugins import list_datasets, list_detectors, registry
+from cod_core.plugins.manager import BUILTIN_DISTRIBUTIONS
 
-COD_DISTRIBUTIONS = ("cod-core", "cod-eval", "cod-datasets", "cod-detectors")
+COD_DISTRIBUTIONS = BUILTIN_DISTRIBUTIONS
 
 
 def _versions() -> dict[str, str]:
@@ -29,7 +35,9 @@ def _versions() -> dict[str, str]:
 class PluginCommandGroup(click.Group):
     """A group that asks the plugins for their commands the first time it lists or looks one up."""
 
-    _plugins_added = False
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._plugins_added = False
 
     def _add_plugin_commands(self) -> None:
         if not self._plugins_added:
@@ -52,20 +60,7 @@ def _print_version(ctx: click.Context, _param: click.Parameter, value: bool) -> 
     ctx.exit()
 
 
-@click.group(cls=PluginCommandGroup, context_settings={"help_option_names": ["-h", "--help"]})
-@click.option(
-    "--version",
-    is_flag=True,
-    expose_value=False,
-    is_eager=True,
-    callback=_print_version,
-    help="Show the versions of the installed COD packages and exit.",
-)
-def cli() -> None:
-    """COD — consistency object detection: one forward pass, one id per object in LiDAR and image."""
-
-
-@cli.command("plugins")
+@click.command("plugins")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
 def plugins_command(as_json: bool) -> None:
     """List the plugins: distribution, version, hooks it implements, load errors."""
@@ -95,7 +90,7 @@ def _print_listing(title: str, rows: list[dict[str, str | list[str]]], as_json: 
     Console().print(table)
 
 
-@cli.command("detectors")
+@click.command("detectors")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
 def detectors_command(as_json: bool) -> None:
     """List the registered 3D detectors and their presets."""
@@ -111,7 +106,7 @@ def detectors_command(as_json: bool) -> None:
     _print_listing("cod detectors", rows, as_json)
 
 
-@cli.command("datasets")
+@click.command("datasets")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
 def datasets_command(as_json: bool) -> None:
     """List the registered dataset adapters."""
@@ -122,8 +117,30 @@ def datasets_command(as_json: bool) -> None:
     _print_listing("cod datasets", rows, as_json)
 
 
-cli.add_command(bench)
-cli.add_command(run)
+def build_cli() -> PluginCommandGroup:
+    """A new ``cod`` group: the core commands, a new ``bench`` group, plugins added on first use."""
+
+    @click.group(
+        "cod", cls=PluginCommandGroup, context_settings={"help_option_names": ["-h", "--help"]}
+    )
+    @click.option(
+        "--version",
+        is_flag=True,
+        expose_value=False,
+        is_eager=True,
+        callback=_print_version,
+        help="Show the versions of the installed COD packages and exit.",
+    )
+    def cod() -> None:
+        """COD — consistency object detection: one forward pass, one id per object in LiDAR and image."""
+
+    for command in (plugins_command, detectors_command, datasets_command, run):
+        cod.add_command(command)
+    cod.add_command(make_bench_group())
+    return cod
+
+
+cli = build_cli()
 
 
 def main() -> None:

@@ -99,16 +99,33 @@ def _train_step(*, batch: int, warmup: int, runs: int) -> dict:
     }
 
 
-def run_benchmark(*, quick: bool = False) -> list[dict]:
-    """Run the figures listed in the module docstring; one dict per figure.
+def run_benchmark(
+    *, quick: bool = False, progress: Callable[[int, int, str], None] | None = None
+) -> list[dict]:
+    """Run the figures listed in the module docstring; one dict per figure (median and min of
+    the timed runs).
 
     ``quick`` uses fewer repetitions (1 warm-up, 3 runs) and skips the fused variants.
+    ``progress(done, total, label)`` is called before each figure and once at the end.
     """
     warmup, runs = (1, 3) if quick else (2, 7)
-    records = []
+    plan: list[tuple[str, Callable[[], dict]]] = []
     for height, width in ((192, 640), (640, 640)):
-        records.append(_latency("r18", height, width, fused=False, warmup=warmup, runs=runs))
-        if not quick:
-            records.append(_latency("r18", height, width, fused=True, warmup=warmup, runs=runs))
-    records.append(_train_step(batch=8, warmup=warmup, runs=runs))
+        for fused in (False,) if quick else (False, True):
+            plan.append(
+                (
+                    f"r18{' fused' if fused else ''} {width}x{height}",
+                    lambda h=height, w=width, f=fused: _latency(
+                        "r18", h, w, fused=f, warmup=warmup, runs=runs
+                    ),
+                )
+            )
+    plan.append(("tiny train step", lambda: _train_step(batch=8, warmup=warmup, runs=runs)))
+    records = []
+    for done, (label, figure) in enumerate(plan):
+        if progress is not None:
+            progress(done, len(plan), label)
+        records.append(figure())
+    if progress is not None:
+        progress(len(plan), len(plan), "done")
     return records
