@@ -6,22 +6,22 @@ Used by the overfit tests and handy when writing a new detector plugin:
     history = train_steps(model, frames, steps=300)
     ap = kitti_ap(model, frames)          # Car, 3D, moderate, R40, IoU 0.5 (percent)
 
-Boxes go to KITTI camera labels through each frame's own calibration
-(:func:`cod_core.geometry.lidar_to_camera_boxes`); detections get the 2D box of their projected
-corners, so that the KITTI difficulty filters (box height) apply to them as to the labels.
+Frames and detections become KITTI objects through :mod:`cod_core.kitti_objects` (the one
+conversion; ``frame_to_kitti`` and ``detections_to_kitti`` are re-exported here): boxes go to
+KITTI camera labels through each frame's own calibration, detections get the 2D box of their
+projected corners, so that the KITTI difficulty filters (box height) apply to them as to the
+labels, and both are evaluated as their KITTI files would read back (``as_written``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-import numpy as np
 import torch
 
-from cod_core.geometry import boxes3d_to_boxes2d, lidar_to_camera_boxes, observation_angle
+from cod_core.kitti_objects import as_written, detections_to_kitti, frame_to_kitti
 from cod_core.structures import Detections3D, Frame, collate
 from cod_eval.evaluate import KittiEvaluator
-from cod_eval.kitti_format import KittiObjects
 
 __all__ = [
     "detections_to_kitti",
@@ -31,50 +31,6 @@ __all__ = [
     "recalibrate_batchnorm",
     "train_steps",
 ]
-
-
-def frame_to_kitti(frame: Frame) -> KittiObjects:
-    """The frame's annotations as KITTI label objects (camera frame, its own calibration)."""
-    ann = frame.annotations.to_numpy()
-    boxes = np.asarray(ann.boxes3d, dtype=np.float64).reshape(-1, 7)
-    location, dims, ry = lidar_to_camera_boxes(boxes, frame.calib)
-    return KittiObjects(
-        frame_id=frame.frame_id,
-        names=np.array(ann.names, dtype=str) if len(ann.names) else np.zeros((0,), dtype=str),
-        truncation=np.asarray(ann.truncation, dtype=np.float64),
-        occlusion=np.asarray(ann.occlusion, dtype=np.int64),
-        alpha=np.asarray(ann.alpha, dtype=np.float64),
-        bbox=np.asarray(ann.boxes2d, dtype=np.float64).reshape(-1, 4),
-        dimensions=dims,
-        location=location,
-        rotation_y=ry,
-    )
-
-
-def detections_to_kitti(
-    detections: Detections3D, frame: Frame, class_names: Sequence[str]
-) -> KittiObjects:
-    """LiDAR detections as KITTI result objects; detections outside the image are dropped."""
-    boxes = detections.boxes.detach().cpu().double().numpy().reshape(-1, 7)
-    scores = detections.scores.detach().cpu().double().numpy()
-    labels = detections.labels.detach().cpu().numpy()
-    boxes2d, valid = boxes3d_to_boxes2d(boxes, frame.calib)
-    boxes, scores, labels, boxes2d = boxes[valid], scores[valid], labels[valid], boxes2d[valid]
-    location, dims, ry = lidar_to_camera_boxes(boxes, frame.calib)
-    n = len(boxes)
-    names = np.array([class_names[int(i)] for i in labels], dtype=str) if n else np.zeros((0,), str)
-    return KittiObjects(
-        frame_id=frame.frame_id,
-        names=names,
-        truncation=np.zeros(n),
-        occlusion=np.zeros(n, dtype=np.int64),
-        alpha=observation_angle(location, ry) if n else np.zeros(0),
-        bbox=boxes2d.reshape(-1, 4),
-        dimensions=dims,
-        location=location,
-        rotation_y=ry,
-        score=scores,
-    )
 
 
 @torch.no_grad()
@@ -104,7 +60,10 @@ def kitti_ap(
     detections = predict_frames(model, frames)
     evaluator = KittiEvaluator(classes=[class_name], metrics=[metric], overlaps=overlaps)
     for frame, det in zip(frames, detections):
-        evaluator.process(frame_to_kitti(frame), detections_to_kitti(det, frame, model.class_names))
+        evaluator.process(
+            as_written(frame_to_kitti(frame)),
+            as_written(detections_to_kitti(det, frame, model.class_names)),
+        )
     ap = evaluator.evaluate().get(class_name, metric).r40
     if ap is None:
         raise ValueError(f"KITTI {metric} AP of {class_name} could not be evaluated")

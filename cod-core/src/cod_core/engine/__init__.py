@@ -1,0 +1,1 @@
+"""The training and prediction engine (filled in below)."""
