@@ -24,14 +24,15 @@ def rtdetr_targets(batch: Batch) -> list[DetectionTarget]:
     """
     if batch.images is None:
         raise ValueError("rtdetr_targets: the batch has no images (LiDAR-only frames)")
-    if batch.targets is None:
+    complete = batch.complete_targets("rtdetr_targets")  # raises when only some are labelled
+    if complete is None:
         raise ValueError("rtdetr_targets: the batch carries no targets")
     height, width = batch.images.shape[-2:]
     scale = torch.tensor(
         [width, height, width, height], dtype=torch.float32, device=batch.images.device
     )
     targets = []
-    for index, sample_targets in enumerate(batch.targets):
+    for index, sample_targets in enumerate(complete):
         annotations = sample_targets.to_tensors(batch.images.device)
         rows = (annotations.labels >= 0).nonzero().flatten()
         boxes = batch.boxes_to_input_pixels(annotations.boxes2d[rows], index) / scale

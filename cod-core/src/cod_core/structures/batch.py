@@ -27,7 +27,10 @@ class Batch:
         original_sizes: (B, 2) ``(height, width)`` of the original images.
         calib: B true calibrations (the dataset's own); None for LiDAR-only frames without one.
         calib_used: B calibrations that projections use (true or noisy); None likewise.
-        targets: B :class:`Annotations` as tensors (boxes in LiDAR frame and original pixels), or None.
+        targets: per sample, its :class:`Annotations` as tensors (boxes in LiDAR frame and
+            original pixels), or None for a sample whose frame is unlabelled; the whole field is
+            None when no sample is labelled. A loss must not be computed over part of a batch
+            without saying so: models read targets through :meth:`complete_targets`.
     """
 
     frame_ids: list[str]
@@ -38,7 +41,7 @@ class Batch:
     original_sizes: torch.Tensor
     calib: list[Calibration | None]
     calib_used: list[Calibration | None]
-    targets: list[Annotations] | None
+    targets: list[Annotations | None] | None
 
     def __len__(self) -> int:
         return len(self.frame_ids)
@@ -56,8 +59,39 @@ class Batch:
             image_scale=self.image_scale.to(device),
             image_offset=self.image_offset.to(device),
             original_sizes=self.original_sizes.to(device),
-            targets=None if self.targets is None else [t.to_tensors(device) for t in self.targets],
+            targets=None
+            if self.targets is None
+            else [None if t is None else t.to_tensors(device) for t in self.targets],
         )
+
+    def unlabelled_frames(self) -> list[str]:
+        """Ids of the samples without targets (every sample when ``targets`` is None)."""
+        if self.targets is None:
+            return list(self.frame_ids)
+        return [fid for fid, t in zip(self.frame_ids, self.targets, strict=True) if t is None]
+
+    def complete_targets(self, consumer: str) -> list[Annotations] | None:
+        """The B targets when every sample has them, None when no sample has (no losses).
+
+        Args:
+            consumer: who asks (a model name), for the error message.
+
+        Raises:
+            ValueError: only some samples are labelled; naming the unlabelled frames (a loss over
+                the labelled ones alone would silently change what the batch trains).
+        """
+        if self.targets is None:
+            return None
+        missing = self.unlabelled_frames()
+        if len(missing) == len(self):
+            return None
+        if missing:
+            raise ValueError(
+                f"{consumer}: frames {', '.join(missing)} have no labels but the other frames of"
+                " the batch do; a loss needs every frame of a batch labelled (filter the"
+                " unlabelled frames out, or predict without targets)"
+            )
+        return [t for t in self.targets if t is not None]
 
     def boxes_to_input_pixels(self, boxes2d: torch.Tensor, index: int) -> torch.Tensor:
         """(K, 4) original-pixel boxes of sample ``index`` → input pixels."""
@@ -93,6 +127,9 @@ def collate(frames: Sequence[Frame], image_size: tuple[int, int] | None) -> Batc
         image_size: the model's input ``(height, width)``; each image is resized keeping its aspect
             and padded at the right and bottom. None (or frames without images) gives
             ``images=None``.
+
+    ``targets`` keeps each frame's annotations (None for an unlabelled frame), and is None
+    when no frame is labelled.
     """
     if not frames:
         raise ValueError("collate needs at least one frame")
@@ -109,8 +146,11 @@ def collate(frames: Sequence[Frame], image_size: tuple[int, int] | None) -> Batc
         images = torch.stack([r[0] for r in resized])
         scales = [r[1] for r in resized]
     sizes = [f.image_size or (0, 0) for f in frames]
-    has_targets = [f.annotations is not None for f in frames]
-    targets = [f.annotations.to_tensors() for f in frames] if all(has_targets) else None
+    targets: list[Annotations | None] | None = [
+        None if f.annotations is None else f.annotations.to_tensors() for f in frames
+    ]
+    if all(t is None for t in targets):
+        targets = None
     return Batch(
         frame_ids=[f.frame_id for f in frames],
         points=[torch.from_numpy(np.ascontiguousarray(f.points, dtype=np.float32)) for f in frames],

@@ -98,10 +98,11 @@ class AnchorDetector3D(nn.Module, abc.ABC):
         bev = self.bev_features(voxels, coords, num_points, len(points))
         preds = self.head(bev)
         losses: dict[str, torch.Tensor] = {}
-        if batch.targets is not None:
+        targets = batch.complete_targets(self.model_name)  # raises when only some are labelled
+        if targets is not None:
             losses = self.head.loss(
                 preds,
-                [torch.as_tensor(t.boxes3d).to(device) for t in batch.targets],
-                [torch.as_tensor(t.labels).to(device) for t in batch.targets],
+                [torch.as_tensor(t.boxes3d).to(device) for t in targets],
+                [torch.as_tensor(t.labels).to(device) for t in targets],
             )
         return Detector3DOutput(losses=losses, detections=self.head.predict(preds))
