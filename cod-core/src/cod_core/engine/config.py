@@ -1,0 +1,252 @@
+"""Run configs as data: TOML files with ``base = ...`` inheritance and ``a.b=v`` overrides.
+
+The built-in ``tiny`` config (``configs/tiny.toml``) holds every key a run config may set; a
+key it does not hold is an error (:class:`ConfigError`), except inside the open tables
+``model.overrides`` (preset keys of the model builder) and ``data.options`` (dataset builder
+options). A config file states only what differs from its base::
+
+    base = "tiny"            # a built-in name, or a path relative to this file
+    [optimization]
+    lr = 2e-4
+
+:func:`load_run_config` returns the resolved config (a plain, JSON-serializable dict without
+``base``); :func:`dump_toml` writes it back as TOML.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from collections.abc import Mapping, Sequence
+from importlib.resources import files
+from pathlib import Path
+from typing import Any
+
+from cod_core.errors import CodInputError
+
+__all__ = [
+    "BUILTIN_CONFIGS",
+    "CHOICES",
+    "OPEN_TABLES",
+    "ConfigError",
+    "apply_override",
+    "dump_toml",
+    "load_run_config",
+]
+
+BUILTIN_CONFIGS = ("tiny", "kitti")
+#: tables whose keys are free (passed on to a builder)
+OPEN_TABLES = ("model.overrides", "data.options")
+#: keys whose value must be one of a few words
+CHOICES: dict[str, tuple[str, ...]] = {
+    "model.kind": ("cod", "lidar", "image"),
+    "optimization.schedule": ("onecycle", "cosine", "constant"),
+    "runtime.device": ("auto", "cpu", "cuda"),
+}
+_MAX_BASE_DEPTH = 16
+_TYPE_WORDS = {bool: "true or false", int: "an integer", float: "a number", str: "a string",
+               list: "a list"}  # fmt: skip
+
+
+class ConfigError(CodInputError):
+    """A run config that cannot be used: unknown key, wrong type, bad value, missing base."""
+
+
+def _builtin_text(name: str) -> str:
+    return files("cod_core.engine").joinpath("configs", f"{name}.toml").read_text("utf-8")
+
+
+def _parse(text: str, source: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"not valid TOML: {err}", path=source) from None
+
+
+def _read_layers(base_or_path: str | Path, *, relative_to: Path | None, depth: int) -> list[dict]:
+    """The config and its bases, root first."""
+    if depth > _MAX_BASE_DEPTH:
+        raise ConfigError(f"more than {_MAX_BASE_DEPTH} nested bases (a cycle?)", path=base_or_path)
+    name = str(base_or_path)
+    if name in BUILTIN_CONFIGS:
+        layer, source, here = _parse(_builtin_text(name), f"<built-in {name}>"), name, None
+    else:
+        path = Path(name)
+        if relative_to is not None and not path.is_absolute():
+            path = relative_to / path
+        if not path.is_file():
+            what = "no such config file" if not path.exists() else "not a regular file"
+            raise ConfigError(f"{what} (built-in configs: {', '.join(BUILTIN_CONFIGS)})", path=path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as err:
+            raise ConfigError(f"cannot read: {err}", path=path) from None
+        layer, source, here = _parse(text, str(path)), str(path), path.parent
+    base = layer.pop("base", None)
+    if base is None:
+        if name != "tiny":  # every chain ends in the root config that defines the keys
+            base = "tiny"
+        else:
+            return [layer]
+    if not isinstance(base, str):
+        raise ConfigError("'base' must be a string (a built-in name or a path)", path=source)
+    return [*_read_layers(base, relative_to=here, depth=depth + 1), layer]
+
+
+def _is_open(dotted: str) -> bool:
+    return any(dotted == t or dotted.startswith(t + ".") for t in OPEN_TABLES)
+
+
+def _check_type(dotted: str, value: Any, default: Any, source: str) -> Any:
+    """``value`` checked against the type of the root config's ``default``."""
+    if isinstance(default, bool):
+        ok = isinstance(value, bool)
+    elif isinstance(default, float):
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        value = float(value) if ok else value
+    elif isinstance(default, int):
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif isinstance(default, list):
+        ok = isinstance(value, list)
+    else:
+        ok = isinstance(value, type(default))
+    if not ok:
+        kind = _TYPE_WORDS.get(type(default), type(default).__name__)
+        raise ConfigError(f"{dotted} must be {kind}, got {value!r}", path=source)
+    if dotted in CHOICES and value not in CHOICES[dotted]:
+        raise ConfigError(
+            f"{dotted} must be one of {', '.join(CHOICES[dotted])}, got {value!r}", path=source
+        )
+    return value
+
+
+def _merge(into: dict, layer: Mapping, *, root: Mapping | None, prefix: str, source: str) -> None:
+    """Merge ``layer`` into ``into``; keys must exist in ``root`` (None inside open tables)."""
+    for key, value in layer.items():
+        dotted = f"{prefix}{key}"
+        if root is not None and key not in root:
+            known = ", ".join(sorted(root))
+            raise ConfigError(f"unknown key {dotted!r} (known here: {known})", path=source)
+        default = None if root is None else root[key]
+        if isinstance(default, dict) or (root is None and isinstance(value, dict)):
+            if not isinstance(value, dict):
+                raise ConfigError(f"{dotted} must be a table", path=source)
+            child_root = None if _is_open(dotted) or root is None else default
+            _merge(into.setdefault(key, {}), value, root=child_root, prefix=dotted + ".",
+                   source=source)  # fmt: skip
+        elif root is None:
+            into[key] = value
+        else:
+            into[key] = _check_type(dotted, value, default, source)
+
+
+def _parse_override_value(text: str) -> Any:
+    """A TOML value (``2e-4``, ``true``, ``["Car"]``, ``"x"``), else the text as a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_override(config: dict, root: Mapping, override: str) -> None:
+    """Apply one ``a.b.c=value`` override in place (checked against ``root``)."""
+    key, sep, raw = override.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ConfigError(f"override {override!r} is not of the form key=value")
+    parts = key.split(".")
+    layer: dict[str, Any] = {}
+    node = layer
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+    node[parts[-1]] = _parse_override_value(raw.strip())
+    _merge(config, layer, root=root, prefix="", source=f"--set {key}")
+
+
+def load_run_config(base_or_path: str | Path = "tiny", *, overrides: Sequence[str] = ()) -> dict:
+    """The resolved run config of a built-in name (``tiny``, ``kitti``) or a TOML file, with
+    ``overrides`` (``"optimization.lr=2e-4"``) applied last.
+
+    Raises:
+        ConfigError: unknown key, wrong type or value, unreadable file, missing base.
+    """
+    root = _parse(_builtin_text("tiny"), "<built-in tiny>")
+    root.pop("base", None)
+    config = copy.deepcopy(root)
+    layers = _read_layers(base_or_path, relative_to=None, depth=0)
+    for layer in layers[1:]:
+        _merge(config, layer, root=root, prefix="", source=str(base_or_path))
+    for override in overrides:
+        apply_override(config, root, override)
+    _check_ranges(config)
+    return config
+
+
+def _check_ranges(config: Mapping) -> None:
+    opt = config["optimization"]
+    for key in ("epochs", "max_steps", "warmup_steps"):
+        if opt[key] < 0:
+            raise ConfigError(f"optimization.{key} must be >= 0, got {opt[key]}")
+    if opt["epochs"] == 0 and opt["max_steps"] == 0:
+        raise ConfigError("optimization.epochs or optimization.max_steps must be > 0")
+    if opt["batch_size"] < 1:
+        raise ConfigError(f"optimization.batch_size must be >= 1, got {opt['batch_size']}")
+    for key in ("lr", "weight_decay", "backbone_lr_mult", "grad_clip"):
+        if not math.isfinite(opt[key]) or opt[key] < 0:
+            raise ConfigError(f"optimization.{key} must be a finite number >= 0, got {opt[key]}")
+    if not 0.0 <= opt["ema_decay"] < 1.0:
+        raise ConfigError(f"optimization.ema_decay must be in [0, 1), got {opt['ema_decay']}")
+    if not config["model"]["class_names"]:
+        raise ConfigError("model.class_names must name at least one class")
+    runtime = config["runtime"]
+    for key in ("devices", "threads", "log_every", "checkpoint_every_epochs"):
+        if runtime[key] < 1:
+            raise ConfigError(f"runtime.{key} must be >= 1, got {runtime[key]}")
+    if runtime["num_workers"] < 0:
+        raise ConfigError(f"runtime.num_workers must be >= 0, got {runtime['num_workers']}")
+
+
+# ---------------------------------------------------------------------------- TOML output
+def _toml_key(key: str) -> str:
+    bare = key and all(c.isalnum() or c in "-_" for c in key)
+    return key if bare else _toml_value(key)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, str):
+        escaped = value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+        return f'"{escaped}"'
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if value is None:
+        raise ValueError("TOML has no null; leave the key out")
+    raise ValueError(f"cannot write {type(value).__name__} as TOML")
+
+
+def dump_toml(config: Mapping[str, Any]) -> str:
+    """``config`` (nested dicts of str, bool, int, float and lists) as TOML text."""
+    lines: list[str] = []
+
+    def table(node: Mapping[str, Any], path: list[str]) -> None:
+        scalars = {k: v for k, v in node.items() if not isinstance(v, Mapping) and v is not None}
+        tables = {k: v for k, v in node.items() if isinstance(v, Mapping)}
+        if path:
+            lines.append("")
+            lines.append("[" + ".".join(_toml_key(p) for p in path) + "]")
+        lines.extend(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in scalars.items())
+        for key, child in tables.items():
+            table(child, [*path, key])
+
+    table(config, [])
+    return "\n".join(lines).lstrip("\n") + "\n"
