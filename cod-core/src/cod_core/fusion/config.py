@@ -1,0 +1,161 @@
+"""The options of the LiDAR-query fusion (one frozen dataclass, JSON-serializable)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+__all__ = [
+    "ATTENTION_POLICIES",
+    "REFERENCE_BOXES",
+    "SCORE_MODES",
+    "TOPK_MATCHING",
+    "FusionConfig",
+    "FusionConfigError",
+]
+
+REFERENCE_BOXES = ("corners", "bottom_centre")
+SCORE_MODES = ("geometric_mean", "image", "lidar")
+TOPK_MATCHING = ("unclaimed", "all")
+ATTENTION_POLICIES = ("separate", "joint", "extra_sees_topk")
+
+#: Per-class centre-distance gate (metres) of the training assignment; classes not listed
+#: use ``FusionConfig.default_gate``.
+DEFAULT_GATES = {"Car": 2.0, "Van": 2.0, "Truck": 3.0, "Pedestrian": 1.0, "Cyclist": 1.0}
+
+
+class FusionConfigError(ValueError):
+    """An unknown fusion option or a value out of its range."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class FusionConfig:
+    """How 3D detections become RT-DETR queries and how the outputs are read.
+
+    Attributes:
+        alpha: weight of the image losses in the total (the paper's eq. 6: 1).
+        reference_box: ``"corners"`` — the 2D box of the eight projected corners through
+            ``calib_used``, clipped, normalized to the input — or ``"bottom_centre"`` — the
+            projected bottom centre with side ``bottom_centre_size`` (the paper's code).
+        bottom_centre_size: normalized width and height of a ``bottom_centre`` box (0.1).
+        content_score_box: add a learned projection of the detection's score and box to the
+            query content (the class embedding alone is the paper's content).
+        content_memory: add image memory sampled inside the reference box to the content.
+        memory_points: sampling grid per side inside the box for ``content_memory`` (3 → 9).
+        train_score_threshold: 3D detections at or above this score are query candidates in
+            training (the detector's own post-processing threshold is a floor below it).
+        score_threshold: 3D detections above this score become queries at inference.
+        max_lidar_queries: at most this many queries per sample, highest 3D scores first.
+        gate: forbid training pairs farther apart than the class's gate distance (the paper's
+            code has no gate; pairs of different classes are always forbidden).
+        gates: per-class gate distances (metres) between detection and object centres.
+        default_gate: gate distance of a class not in ``gates``.
+        negatives: unmatched detections also become training queries, trained towards
+            background (beyond the paper).
+        fallback_centre_std, fallback_size_std, fallback_yaw_std: jitter (metres, relative,
+            radians) of the ground-truth 3D boxes that stand in for a sample's queries when
+            none of its detections matches an object (early training).
+        score: final score of a consistent detection: ``"geometric_mean"`` of the 3D and the
+            image score, ``"image"`` or ``"lidar"`` alone.
+        topk_matching: the top-k queries are matched to ``"unclaimed"`` objects (those no
+            LiDAR query is assigned to) or to ``"all"`` objects (the paper's code).
+        attention: self-attention between LiDAR and top-k queries (RT-DETR's policies:
+            ``"separate"``, ``"joint"`` = the paper's code, ``"extra_sees_topk"``).
+        image_only_iou: a top-k detection is image-only when its 2D IoU with every LiDAR
+            query's output box is below this.
+        image_only_score_threshold: image-only detections need a score above this.
+    """
+
+    alpha: float = 1.0
+    reference_box: str = "corners"
+    bottom_centre_size: float = 0.1
+    content_score_box: bool = True
+    content_memory: bool = True
+    memory_points: int = 3
+    train_score_threshold: float = 0.1
+    score_threshold: float = 0.1
+    max_lidar_queries: int = 100
+    gate: bool = True
+    gates: Mapping[str, float] = field(default_factory=lambda: dict(DEFAULT_GATES))
+    default_gate: float = 2.0
+    negatives: bool = False
+    fallback_centre_std: float = 0.2
+    fallback_size_std: float = 0.05
+    fallback_yaw_std: float = 0.1
+    score: str = "geometric_mean"
+    topk_matching: str = "all"
+    attention: str = "joint"
+    image_only_iou: float = 0.5
+    image_only_score_threshold: float = 0.3
+
+    def __post_init__(self) -> None:
+        choices = {
+            "reference_box": REFERENCE_BOXES,
+            "score": SCORE_MODES,
+            "topk_matching": TOPK_MATCHING,
+            "attention": ATTENTION_POLICIES,
+        }
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise FusionConfigError(
+                    f"fusion option {name}={getattr(self, name)!r}; choose one of {', '.join(allowed)}"
+                )
+        non_negative = (
+            "alpha",
+            "bottom_centre_size",
+            "train_score_threshold",
+            "score_threshold",
+            "default_gate",
+            "fallback_centre_std",
+            "fallback_size_std",
+            "fallback_yaw_std",
+            "image_only_iou",
+            "image_only_score_threshold",
+        )
+        for name in non_negative:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise FusionConfigError(f"fusion option {name} must be a number, got {value!r}")
+            if not math.isfinite(value) or value < 0:
+                raise FusionConfigError(
+                    f"fusion option {name} must be finite and >= 0, got {value}"
+                )
+        for name in ("max_lidar_queries", "memory_points"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise FusionConfigError(
+                    f"fusion option {name} must be an integer >= 1, got {value!r}"
+                )
+        for name in ("content_score_box", "content_memory", "gate", "negatives"):
+            if not isinstance(getattr(self, name), bool):
+                raise FusionConfigError(f"fusion option {name} must be true or false")
+        gates = dict(self.gates)
+        for key, value in gates.items():
+            if not isinstance(value, int | float) or not value > 0:
+                raise FusionConfigError(f"fusion gate of {key!r} must be > 0 metres, got {value!r}")
+        object.__setattr__(self, "gates", {str(k): float(v) for k, v in gates.items()})
+
+    def gate_for(self, class_name: str) -> float:
+        """Gate distance (metres) of ``class_name``; infinite when ``gate`` is off."""
+        if not self.gate:
+            return math.inf
+        return float(self.gates.get(class_name, self.default_gate))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-serializable dict (every option, resolved)."""
+        out = asdict(self)
+        out["gates"] = dict(self.gates)
+        return out
+
+    @classmethod
+    def from_dict(cls, options: Mapping[str, Any]) -> FusionConfig:
+        """From a mapping; an unknown key is a :class:`FusionConfigError` naming the known ones."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(options) - known)
+        if unknown:
+            raise FusionConfigError(
+                f"unknown fusion option(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}"
+            )
+        return cls(**dict(options))
