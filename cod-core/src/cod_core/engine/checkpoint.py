@@ -1,0 +1,165 @@
+"""Checkpoints: one file with everything a run needs to continue or to predict.
+
+A checkpoint holds ``format``/``format_version``, the resolved ``config``, the model's
+``identity`` (kind, detector, preset, class list, overrides), ``model`` weights, ``optimizer``,
+``scheduler``, ``ema``, ``scaler``, ``rng`` states (Python, numpy, torch, CUDA), ``epoch``,
+``epoch_step`` (batches done in that epoch), ``step``, ``best`` (metric, value, step), the
+package ``versions`` and ``metrics`` of the last evaluation. It is written atomically
+(temporary file + rename) and read with ``weights_only=True``.
+"""
+
+from __future__ import annotations
+
+import io
+import random
+from collections.abc import Mapping
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from cod_core.errors import CodInputError
+from cod_eval.atomic import atomic_write_bytes
+
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "CheckpointError",
+    "capture_rng",
+    "check_identity",
+    "load_checkpoint",
+    "package_versions",
+    "read_checkpoint",
+    "restore_rng",
+    "write_checkpoint",
+]
+
+CHECKPOINT_FORMAT = "cod-checkpoint"
+FORMAT_VERSION = 1
+_DISTRIBUTIONS = ("cod-core", "cod-eval", "cod-datasets", "cod-detectors", "torch", "numpy")
+
+
+class CheckpointError(CodInputError):
+    """A checkpoint that cannot be used: missing, corrupt, truncated, or of another model."""
+
+
+def package_versions() -> dict[str, str]:
+    found = {}
+    for dist in _DISTRIBUTIONS:
+        try:
+            found[dist] = version(dist)
+        except PackageNotFoundError:
+            continue
+    return found
+
+
+def capture_rng() -> dict[str, Any]:
+    """The random states of Python, numpy, torch (and CUDA), as plain lists and tensors."""
+    kind, keys, pos, has_gauss, cached = np.random.get_state()
+    state: dict[str, Any] = {
+        "python": random.getstate(),
+        "numpy": {"keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos),
+                  "has_gauss": int(has_gauss), "cached": float(cached), "kind": str(kind)},
+        "torch": torch.get_rng_state(),
+    }  # fmt: skip
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def restore_rng(state: Mapping[str, Any]) -> None:
+    python = state["python"]
+    random.setstate((python[0], tuple(python[1]), python[2]))
+    n = state["numpy"]
+    keys = n["keys"].numpy().astype(np.uint32)
+    np.random.set_state((n["kind"], keys, n["pos"], n["has_gauss"], n["cached"]))
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def write_checkpoint(path: str | Path, state: Mapping[str, Any]) -> Path:
+    """Write ``state`` (plus format and versions) to ``path`` atomically."""
+    payload = {"format": CHECKPOINT_FORMAT, "format_version": FORMAT_VERSION,
+               "versions": package_versions(), **state}  # fmt: skip
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    return atomic_write_bytes(path, buffer.getvalue())
+
+
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """The checkpoint dict at ``path`` (on the CPU).
+
+    Raises:
+        CheckpointError: missing, not a regular file, corrupt or truncated, not a COD checkpoint.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise CheckpointError("checkpoint not found", path=path)
+    if not path.is_file():
+        raise CheckpointError("checkpoint is not a regular file", path=path)
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises many types for a damaged file
+        detail = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise CheckpointError(
+            f"not a readable checkpoint (corrupt or truncated?): {detail[:160]}", path=path
+        ) from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError("not a COD checkpoint (written by cod train)", path=path)
+    if state.get("format_version") != FORMAT_VERSION:
+        raise CheckpointError(
+            f"checkpoint format {state.get('format_version')} (this version reads {FORMAT_VERSION})",
+            path=path,
+        )
+    return state
+
+
+def check_identity(state: Mapping[str, Any], expected: Mapping[str, Any], *, path: Path) -> None:
+    """Raise :class:`CheckpointError` if the checkpoint's model is not ``expected``."""
+    found = state["identity"]
+    for key in ("kind", "detector", "preset", "class_names", "overrides"):
+        if found.get(key) != expected.get(key):
+            raise CheckpointError(
+                f"checkpoint of another model: {key} is {found.get(key)!r}, "
+                f"expected {expected.get(key)!r}",
+                path=path,
+            )
+
+
+def load_weights(model: nn.Module, weights: Mapping[str, torch.Tensor], *, path: Path) -> None:
+    """Load ``weights`` strictly; mismatches are one line naming the first offending keys."""
+    own = model.state_dict()
+    missing = [k for k in own if k not in weights]
+    unexpected = [k for k in weights if k not in own]
+    shapes = [k for k in own if k in weights and tuple(own[k].shape) != tuple(weights[k].shape)]
+    if missing or unexpected or shapes:
+        parts = []
+        for label, keys in (("missing", missing), ("unexpected", unexpected), ("shape", shapes)):
+            if keys:
+                parts.append(f"{len(keys)} {label} ({', '.join(keys[:3])})")
+        raise CheckpointError(f"weights do not fit the model: {'; '.join(parts)}", path=path)
+    model.load_state_dict(weights)
+
+
+def load_checkpoint(
+    path: str | Path, *, expected: Mapping[str, Any] | None = None, use_ema: bool = True
+) -> tuple[nn.Module, dict[str, Any]]:
+    """``(model, config)`` of a checkpoint: the model rebuilt from the checkpoint's config, with
+    its weights (the EMA weights when the run kept an EMA and ``use_ema``), in eval mode.
+
+    ``expected``: a model identity (:func:`~cod_core.engine.models.model_identity`) the
+    checkpoint must have.
+    """
+    from cod_core.engine.models import build_model
+
+    path = Path(path)
+    state = read_checkpoint(path)
+    if expected is not None:
+        check_identity(state, expected, path=path)
+    model = build_model(state["config"])
+    weights = state["ema"]["module"] if use_ema and state.get("ema") else state["model"]
+    load_weights(model, weights, path=path)
+    return model.eval(), state["config"]

@@ -1,0 +1,183 @@
+"""Datasets and loaders of a run: the lazy dataset of a split, a DataLoader over it whose
+workers collate frames into a :class:`~cod_core.structures.Batch` at the model's input size
+(points stay per-sample lists), and the seeded, shardable order of its frames."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+from cod_core.engine.noise import parse_calibration_noise
+from cod_core.engine.threads import set_thread_pools
+from cod_core.errors import CodInputError
+from cod_core.kitti_objects import as_written, frame_to_kitti
+from cod_core.structures import Batch, Frame, collate
+
+__all__ = [
+    "FrameLoadError",
+    "FrameOrder",
+    "FramesForLoader",
+    "build_dataset",
+    "frame_loader",
+]
+
+
+class FrameLoadError(CodInputError):
+    """A frame of the dataset that could not be read (the message names it)."""
+
+
+def build_dataset(
+    config: Mapping[str, Any],
+    split: str,
+    *,
+    train: bool,
+    calibration_noise: Any = "config",
+    seed: int | None = None,
+) -> Sequence[Frame]:
+    """The lazy dataset of ``split`` as ``config["data"]`` describes it.
+
+    ``calibration_noise``: ``"config"`` (the config's ``data.calibration_noise``) or any spec
+    :func:`~cod_core.engine.noise.parse_calibration_noise` takes; seeded with ``seed`` (default
+    the config's seed). Augmentation only when ``train`` and ``data.augment``.
+    """
+    from cod_core.plugins import get_dataset
+
+    data = config["data"]
+    if not data["root"]:
+        raise CodInputError("data.root is not set (cod train --data-root DIR)")
+    seed = int(config["seed"] if seed is None else seed)
+    spec = data["calibration_noise"] if calibration_noise == "config" else calibration_noise
+    options: dict[str, Any] = {
+        "class_names": tuple(config["model"]["class_names"]),
+        "fov_only": data["fov_only"],
+        "calibration_noise": parse_calibration_noise(spec, seed=seed),
+    }
+    if train and data["augment"]:
+        from cod_datasets.augmentation import AugmentationConfig
+
+        options["augment"] = AugmentationConfig(seed=seed)
+    options.update(data["options"])
+    dataset = get_dataset(data["dataset"]).build(data["root"], split, **options)
+    if len(dataset) == 0:
+        raise CodInputError(f"split {split!r} holds no frames", path=data["root"])
+    return dataset
+
+
+class FramesForLoader(Dataset):
+    """A dataset whose items are frames; a frame that fails to load raises
+    :class:`FrameLoadError` naming it (the DataLoader passes it on as one line)."""
+
+    def __init__(self, frames: Sequence[Frame]) -> None:
+        self.frames = frames
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def frame_id(self, index: int) -> str:
+        ids = getattr(self.frames, "frame_ids", None)
+        return str(ids[index]) if ids is not None else f"#{index}"
+
+    def __getitem__(self, index: int) -> Frame:
+        try:
+            return self.frames[index]
+        except Exception as err:  # any reader error becomes one line
+            message = str(err).splitlines()[0] if str(err) else type(err).__name__
+            raise FrameLoadError(
+                f"frame {self.frame_id(index)} failed to load: {message}"
+            ) from None
+
+    def set_epoch(self, epoch: int) -> None:
+        if hasattr(self.frames, "set_epoch"):
+            self.frames.set_epoch(epoch)
+
+
+class CollateFrames:
+    """Frames → ``Batch`` at ``input_size``; with ``with_ground_truth`` also each frame's
+    ground truth as KITTI objects (as its label file reads) and the frames' ids."""
+
+    def __init__(self, input_size: tuple[int, int] | None, *, with_ground_truth: bool = False):
+        self.input_size = input_size
+        self.with_ground_truth = with_ground_truth
+
+    def __call__(self, frames: list[Frame]) -> Batch | tuple[Batch, list]:
+        batch = collate(frames, self.input_size)
+        if not self.with_ground_truth:
+            return batch
+        return batch, [as_written(frame_to_kitti(f)) for f in frames]
+
+
+class FrameOrder(Sampler[int]):
+    """The frame order of one epoch: a permutation seeded by ``(seed, epoch)`` (or the plain
+    order), this rank's every ``world``-th index, minus the first ``skip`` (for a resumed epoch).
+
+    Unlike ``DistributedSampler`` it never repeats frames to even out the shards; with
+    ``drop_uneven`` (training) every rank gets the same number of frames so that all ranks step
+    together.
+    """
+
+    def __init__(
+        self,
+        n: int,
+        *,
+        shuffle: bool,
+        seed: int,
+        rank: int = 0,
+        world: int = 1,
+        drop_uneven: bool = False,
+    ) -> None:
+        self.n, self.shuffle, self.seed = n, shuffle, seed
+        self.rank, self.world, self.drop_uneven = rank, world, drop_uneven
+        self.epoch = 0
+        self.skip = 0
+
+    def set_epoch(self, epoch: int, *, skip: int = 0) -> None:
+        self.epoch, self.skip = int(epoch), int(skip)
+
+    def indices(self) -> list[int]:
+        if self.shuffle:
+            generator = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
+            order = torch.randperm(self.n, generator=generator).tolist()
+        else:
+            order = list(range(self.n))
+        if self.drop_uneven:
+            order = order[: self.n - self.n % self.world]
+        return order[self.rank :: self.world][self.skip :]
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self.indices())
+
+    def __len__(self) -> int:
+        return len(self.indices())
+
+
+def _worker_init(_worker_id: int) -> None:
+    set_thread_pools(1)
+    np.random.seed(torch.initial_seed() % 2**32)
+
+
+def frame_loader(
+    frames: Sequence[Frame],
+    *,
+    batch_size: int,
+    input_size: tuple[int, int] | None,
+    order: FrameOrder,
+    num_workers: int,
+    with_ground_truth: bool = False,
+    seed: int = 0,
+) -> DataLoader:
+    """A DataLoader of batches of ``frames`` in ``order`` (its workers load and collate)."""
+    return DataLoader(
+        FramesForLoader(frames),
+        batch_size=batch_size,
+        sampler=order,
+        num_workers=num_workers,
+        collate_fn=CollateFrames(input_size, with_ground_truth=with_ground_truth),
+        worker_init_fn=_worker_init if num_workers else None,
+        generator=torch.Generator().manual_seed(seed),
+        persistent_workers=False,
+        prefetch_factor=2 if num_workers else None,
+    )

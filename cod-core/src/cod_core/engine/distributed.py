@@ -1,0 +1,76 @@
+"""torch.distributed for the engine: the process group torchrun describes (gloo on CPU, NCCL on
+CUDA), rank-0 helpers and object gathering for sharded evaluation."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+import torch.distributed as dist
+
+__all__ = ["DistContext", "gather_to_rank0", "setup_distributed"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class DistContext:
+    """Where this process stands: ``rank`` of ``world`` processes, its ``device``."""
+
+    rank: int = 0
+    world: int = 1
+    local_rank: int = 0
+    device: torch.device = field(default_factory=lambda: torch.device("cpu"))
+
+    @property
+    def distributed(self) -> bool:
+        return self.world > 1
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+    def barrier(self) -> None:
+        if self.distributed:
+            dist.barrier()
+
+    def broadcast(self, value: Any) -> Any:
+        """Rank 0's ``value`` on every rank."""
+        if not self.distributed:
+            return value
+        box = [value]
+        dist.broadcast_object_list(box, src=0)
+        return box[0]
+
+
+def _device(preference: str, local_rank: int) -> torch.device:
+    if preference == "cuda" or (preference == "auto" and torch.cuda.is_available()):
+        if not torch.cuda.is_available():
+            raise RuntimeError("runtime.device = 'cuda' but CUDA is not available")
+        torch.cuda.set_device(local_rank)
+        return torch.device("cuda", local_rank)
+    return torch.device("cpu")
+
+
+def setup_distributed(device: str = "auto") -> DistContext:
+    """The context of this process; joins the process group when torchrun started it
+    (``WORLD_SIZE`` > 1), with NCCL on CUDA and gloo on the CPU."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+    torch_device = _device(device, local_rank)
+    if world > 1 and not dist.is_initialized():
+        backend = "nccl" if torch_device.type == "cuda" else "gloo"
+        dist.init_process_group(backend=backend)
+    return DistContext(rank=rank, world=world, local_rank=local_rank, device=torch_device)
+
+
+def gather_to_rank0(context: DistContext, items: list[Any]) -> list[Any] | None:
+    """Every rank's ``items`` concatenated on rank 0 (rank order); None on the other ranks."""
+    if not context.distributed:
+        return list(items)
+    gathered: list[list[Any]] | None = [None] * context.world if context.is_main else None
+    dist.gather_object(items, gathered, dst=0)
+    if not context.is_main:
+        return None
+    return [item for part in gathered for item in part]

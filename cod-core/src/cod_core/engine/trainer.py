@@ -1,0 +1,342 @@
+"""The training loop of a run config: :func:`train`.
+
+Writes, under ``out_dir`` (rank 0 only): ``config.toml`` (the resolved config),
+``checkpoints/last.pt`` (atomically, every ``runtime.checkpoint_every_epochs`` epochs, at the
+end and on Ctrl-C / SIGTERM), ``checkpoints/best.pt`` (best ``eval.metric`` so far) and
+``log.jsonl`` (every ``runtime.log_every`` steps, every evaluation). ``resume=True`` continues
+from ``checkpoints/last.pt`` and reaches the weights of an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import signal
+import threading
+import time
+from collections.abc import Mapping
+from contextlib import contextmanager, nullcontext
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch import nn
+
+from cod_core.engine.checkpoint import (
+    CheckpointError,
+    capture_rng,
+    check_identity,
+    read_checkpoint,
+    restore_rng,
+    write_checkpoint,
+)
+from cod_core.engine.config import dump_toml
+from cod_core.engine.data import FrameOrder, build_dataset, frame_loader
+from cod_core.engine.distributed import DistContext, setup_distributed
+from cod_core.engine.ema import ModelEMA
+from cod_core.engine.evaluation import auto_metric, evaluate_model, metric_value
+from cod_core.engine.models import build_model, input_size, model_identity
+from cod_core.engine.optim import build_optimizer, build_scheduler
+from cod_core.engine.progress import RunLog, progress_bar
+from cod_core.engine.threads import set_thread_pools
+from cod_eval.atomic import atomic_write_text
+
+__all__ = ["TrainResult", "seed_everything", "train"]
+
+
+@dataclass(kw_only=True)
+class TrainResult:
+    """What :func:`train` leaves: checkpoint paths, the evaluations, whether it was stopped."""
+
+    last_checkpoint: Path
+    best_checkpoint: Path | None
+    history: list[dict[str, Any]] = field(default_factory=list)
+    steps: int = 0
+    interrupted: bool = False
+
+
+def seed_everything(seed: int) -> None:
+    """Seed Python, numpy and torch (CPU and CUDA)."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+class _StopRequest:
+    """Ctrl-C / SIGTERM set a flag the loop checks between steps; a second Ctrl-C aborts."""
+
+    def __init__(self) -> None:
+        self.requested: str | None = None
+
+    def __call__(self, signum: int, _frame: Any) -> None:
+        if self.requested is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.requested = signal.Signals(signum).name
+
+    @contextmanager
+    def installed(self):
+        if threading.current_thread() is not threading.main_thread():
+            yield self
+            return
+        previous = {s: signal.signal(s, self) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield self
+        finally:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+
+
+class _LossForward(nn.Module):
+    """The model's total loss and its detached parts (what DDP wraps)."""
+
+    def __init__(self, model: nn.Module) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, batch: Any) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        losses = self.model(batch).losses
+        if not losses:
+            raise RuntimeError("the model returned no losses: do the training frames have labels?")
+        total = sum(losses.values())
+        return total, {k: v.detach() for k, v in losses.items()}
+
+
+def _any_rank(context: DistContext, flag: bool) -> bool:
+    if not context.distributed:
+        return flag
+    value = torch.tensor([1.0 if flag else 0.0], device=context.device)
+    dist.all_reduce(value)
+    return bool(value.item() > 0)
+
+
+class _Run:
+    """State of one training run (built by :func:`train`)."""
+
+    def __init__(self, config: Mapping[str, Any], out_dir: Path, context: DistContext) -> None:
+        self.config, self.out_dir, self.context = config, out_dir, context
+        opt, runtime = config["optimization"], config["runtime"]
+        self.kind = config["model"]["kind"]
+        self.class_names = tuple(config["model"]["class_names"])
+        self.train_frames = build_dataset(config, config["data"]["train_split"], train=True)
+        seed_everything(int(config["seed"]))
+        model = build_model(config)
+        if runtime["sync_bn"] and context.distributed:
+            model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
+        self.model = model.to(context.device)
+        self.order = FrameOrder(len(self.train_frames), shuffle=True, seed=int(config["seed"]),
+                                rank=context.rank, world=context.world,
+                                drop_uneven=True)  # fmt: skip
+        self.order.set_epoch(0)
+        self.batch_size = int(opt["batch_size"])
+        self.steps_per_epoch = max(1, math.ceil(len(self.order) / self.batch_size))
+        if opt["max_steps"] > 0:
+            self.total_steps = int(opt["max_steps"])
+            self.epochs = math.ceil(self.total_steps / self.steps_per_epoch)
+        else:
+            self.epochs = int(opt["epochs"])
+            self.total_steps = self.epochs * self.steps_per_epoch
+        self.optimizer = build_optimizer(self.model, opt)
+        self.scheduler = build_scheduler(self.optimizer, opt, total_steps=self.total_steps)
+        self.ema = ModelEMA(self.model, decay=opt["ema_decay"]) if opt["ema"] else None
+        self.amp = bool(opt["amp"]) and context.device.type == "cuda"
+        bf16 = self.amp and torch.cuda.is_bf16_supported()
+        self.amp_dtype = torch.bfloat16 if bf16 else torch.float16
+        self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp and not bf16)
+        forward = _LossForward(self.model)
+        if context.distributed:
+            forward = nn.parallel.DistributedDataParallel(forward, find_unused_parameters=True)
+        self.forward = forward
+        self.epoch, self.epoch_step, self.step = 0, 0, 0
+        self.best: dict[str, Any] | None = None
+        self.metric = config["eval"]["metric"]
+        if self.metric == "auto":
+            self.metric = auto_metric(self.kind)
+        self.checkpoints = out_dir / "checkpoints"
+        self.log = RunLog(out_dir / "log.jsonl", enabled=context.is_main)
+        self.history: list[dict[str, Any]] = []
+        self._val_frames = None
+
+    # ------------------------------------------------------------------ checkpoints
+    def state(self) -> dict[str, Any]:
+        return {
+            "config": dict(self.config),
+            "identity": model_identity(self.config),
+            "model": self.model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "scheduler": self.scheduler.state_dict(),
+            "ema": None if self.ema is None else self.ema.state_dict(),
+            "scaler": self.scaler.state_dict(),
+            "rng": capture_rng(),
+            "epoch": self.epoch,
+            "epoch_step": self.epoch_step,
+            "step": self.step,
+            "best": self.best,
+            "metrics": self.history[-1]["metrics"] if self.history else None,
+        }
+
+    def save(self) -> None:
+        if self.context.is_main:
+            write_checkpoint(self.checkpoints / "last.pt", self.state())
+        self.context.barrier()
+
+    def resume(self) -> None:
+        path = self.checkpoints / "last.pt"
+        state = read_checkpoint(path)
+        check_identity(state, model_identity(self.config), path=path)
+        try:
+            self.model.load_state_dict(state["model"])
+            self.optimizer.load_state_dict(state["optimizer"])
+        except (RuntimeError, ValueError) as err:
+            line = str(err).strip().splitlines()[0]
+            raise CheckpointError(f"does not fit this run: {line[:160]}", path=path) from None
+        self.scheduler.load_state_dict(state["scheduler"])
+        if self.ema is not None and state.get("ema"):
+            self.ema.load_state_dict(state["ema"])
+        self.scaler.load_state_dict(state["scaler"])
+        self.epoch, self.epoch_step, self.step = state["epoch"], state["epoch_step"], state["step"]
+        self.best = state.get("best")
+        restore_rng(state["rng"])
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self) -> None:
+        if self._val_frames is None:
+            self._val_frames = build_dataset(self.config, self.config["data"]["val_split"],
+                                             train=False)  # fmt: skip
+        model = self.ema.module if self.ema is not None else self.model
+        with torch.random.fork_rng(devices=[]):
+            metrics = evaluate_model(
+                model,
+                self._val_frames,
+                kind=self.kind,
+                class_names=self.class_names,
+                context=self.context,
+                batch_size=self.batch_size,
+                num_workers=self.config["runtime"]["num_workers"],
+                max_frames=self.config["eval"]["max_frames"],
+            )
+        self.model.train()
+        metrics = self.context.broadcast(metrics)
+        record = {"type": "eval", "epoch": self.epoch, "step": self.step, "metrics": metrics}
+        self.history.append(record)
+        self.log.write(record)
+        value = metric_value(metrics, self.metric) if metrics else float("nan")
+        if metrics and (self.best is None or value > self.best["value"]):
+            self.best = {"metric": self.metric, "value": value, "step": self.step}
+            if self.context.is_main:
+                write_checkpoint(self.checkpoints / "best.pt", self.state())
+
+    # ------------------------------------------------------------------ one step
+    def train_step(self, batch: Any) -> tuple[float, dict[str, float]]:
+        batch = batch.to(self.context.device)
+        autocast = torch.autocast("cuda", dtype=self.amp_dtype) if self.amp else nullcontext()
+        with autocast:
+            total, parts = self.forward(batch)
+        self.optimizer.zero_grad(set_to_none=True)
+        self.scaler.scale(total).backward()
+        clip = self.config["optimization"]["grad_clip"]
+        if clip > 0:
+            self.scaler.unscale_(self.optimizer)
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), clip)
+        self.scaler.step(self.optimizer)
+        self.scaler.update()
+        self.scheduler.step()
+        if self.ema is not None:
+            self.ema.update(self.model)
+        self.step += 1
+        self.epoch_step += 1
+        return float(total.detach()), {k: float(v) for k, v in parts.items()}
+
+
+def _due(every: int, epoch_done: int, last: bool) -> bool:
+    return last or (every > 0 and epoch_done % every == 0)
+
+
+def train(
+    config: Mapping[str, Any],
+    *,
+    out_dir: str | Path,
+    resume: bool = False,
+    progress: bool = True,
+    stop_at_step: int | None = None,
+) -> TrainResult:
+    """Train the model of ``config`` (see :func:`~cod_core.engine.config.load_run_config`).
+
+    ``stop_at_step`` stops as Ctrl-C would (checkpoint, ``interrupted=True``) once that many
+    steps are done (time-boxed runs, tests). Under torchrun every rank calls this; rank 0 alone
+    writes files.
+
+    Raises:
+        CodInputError (ConfigError, CheckpointError, FrameLoadError): one-line input errors.
+    """
+    out_dir = Path(out_dir)
+    runtime = config["runtime"]
+    set_thread_pools(runtime["threads"])
+    context = setup_distributed(runtime["device"])
+    run = _Run(config, out_dir, context)
+    if resume:
+        run.resume()
+    if context.is_main:
+        atomic_write_text(out_dir / "config.toml", dump_toml(config))
+    stop = _StopRequest()
+    interrupted = False
+    log_every = runtime["log_every"]
+    frames_per_step = run.batch_size * context.world
+    with stop.installed(), progress_bar(progress and context.is_main) as bar:
+        task = bar.add_task("train", total=run.total_steps, completed=run.step, info="")
+        while run.epoch < run.epochs and run.step < run.total_steps and not interrupted:
+            run.order.set_epoch(run.epoch, skip=run.epoch_step * run.batch_size)
+            loader_dataset = run.train_frames
+            if hasattr(loader_dataset, "set_epoch"):
+                loader_dataset.set_epoch(run.epoch)
+            loader = frame_loader(
+                loader_dataset,
+                batch_size=run.batch_size,
+                input_size=input_size(run.model),
+                order=run.order,
+                num_workers=runtime["num_workers"],
+                seed=int(config["seed"]) + run.epoch,
+            )
+            run.model.train()
+            tick, ticked = time.perf_counter(), run.step
+            for batch in loader:
+                loss, parts = run.train_step(batch)
+                if run.step % log_every == 0 or run.step == run.total_steps:
+                    now = time.perf_counter()
+                    fps = (run.step - ticked) * frames_per_step / max(now - tick, 1e-9)
+                    tick, ticked = now, run.step
+                    lr = run.optimizer.param_groups[0]["lr"]
+                    run.log.write({"type": "train", "epoch": run.epoch, "step": run.step,
+                                   "loss": loss, "losses": parts, "lr": lr,
+                                   "frames_per_s": fps})  # fmt: skip
+                    shown = " ".join(f"{k}={v:.3f}" for k, v in parts.items())
+                    bar.update(task, info=f"loss={loss:.3f} {shown} {fps:.1f} fr/s")
+                bar.update(task, completed=run.step)
+                wanted = stop.requested is not None or run.step == stop_at_step
+                if _any_rank(context, wanted):
+                    interrupted = True
+                    break
+                if run.step >= run.total_steps:
+                    break
+            if interrupted:
+                run.log.write({"type": "stopped", "step": run.step,
+                               "reason": stop.requested or "stop_at_step"})  # fmt: skip
+                run.save()
+                break
+            run.epoch += 1
+            run.epoch_step = 0
+            last = run.epoch >= run.epochs or run.step >= run.total_steps
+            if _due(config["eval"]["every_epochs"], run.epoch, last):
+                run.evaluate()
+            if _due(runtime["checkpoint_every_epochs"], run.epoch, last):
+                run.save()
+    best = out_dir / "checkpoints" / "best.pt"
+    return TrainResult(
+        last_checkpoint=out_dir / "checkpoints" / "last.pt",
+        best_checkpoint=best if best.is_file() else None,
+        history=run.history,
+        steps=run.step,
+        interrupted=interrupted,
+    )
