@@ -1,7 +1,12 @@
 """Sessions for COD: one per package concern, driven by a list, plus lint.
 
-    nox -s tests eval_standalone example_plugin lint     # what CI runs
+    nox -s tests eval_standalone example_plugin lint learning_gate   # what CI runs
     nox -s slow                                          # end-to-end and overfitting tests
+
+CI gates learning: ``learning_gate`` runs three of the slow overfit tests (one anchor detector,
+one centre detector, RT-DETR), so a change that stops the models from learning fails CI, not
+only the slow suite. ``tests`` sets ``COD_REQUIRE_SPCONV=1``: the spconv reference tests fail
+instead of skipping when spconv is missing.
 
 Every install goes through ``constraints.txt`` so that torch stays the CPU 2.13.0 wheel.
 """
@@ -12,12 +17,21 @@ import nox
 
 nox.options.default_venv_backend = "venv"
 nox.options.reuse_existing_virtualenvs = False
-nox.options.sessions = ["tests", "eval_standalone", "example_plugin", "lint"]
+nox.options.sessions = ["tests", "eval_standalone", "example_plugin", "lint", "learning_gate"]
 
 CONSTRAINTS = ("-c", "constraints.txt")
 #: The packages in dependency order; every session installs a prefix of this list.
 PACKAGES = ["cod-eval[plot]", "cod-core", "cod-datasets", "cod-detectors[spconv]"]
 TEST_REQUIREMENTS = ("-r", "tests/requirements.txt")
+#: The overfit tests CI runs, the cheapest honest ones of their kind: each trains a tiny preset on
+#: 8 frames (toy frames hold 49 moderate cars, enough for R40 AP 100) or 8 rendered images and
+#: asserts AP >= 90. Measured one at a time on 2 shared cores, OMP_NUM_THREADS=1:
+#: PointPillars 41 s (SECOND 57 s), PillarNet 112 s (CenterPoint 147 s), RT-DETR 44 s.
+LEARNING_GATE = (
+    "tests/detectors/test_overfit.py::test_anchor_detector_overfits_eight_frames[pointpillars-toy]",
+    "tests/detectors/test_overfit.py::test_centre_detector_overfits_eight_frames[pillarnet-toy]",
+    "tests/rtdetr/test_overfit.py::test_tiny_overfits_eight_rendered_images",
+)
 
 
 def _install_all(session: nox.Session) -> None:
@@ -27,9 +41,17 @@ def _install_all(session: nox.Session) -> None:
 
 @nox.session
 def tests(session: nox.Session) -> None:
-    """All packages installed editable; the default (fast) pytest suite."""
+    """All packages installed editable; the default (fast) pytest suite, spconv required."""
     _install_all(session)
-    session.run("pytest", "-q", *session.posargs)
+    session.run("pytest", "-q", *session.posargs, env={"COD_REQUIRE_SPCONV": "1"})
+
+
+@nox.session
+def learning_gate(session: nox.Session) -> None:
+    """One anchor detector, one centre detector and RT-DETR must overfit (:data:`LEARNING_GATE`)."""
+    editable = [arg for package in PACKAGES for arg in ("-e", f"./{package.split('[')[0]}")]
+    session.install(*CONSTRAINTS, *TEST_REQUIREMENTS, *editable)  # spconv is not needed here
+    session.run("pytest", "-q", "-m", "slow", *LEARNING_GATE, *session.posargs)
 
 
 @nox.session

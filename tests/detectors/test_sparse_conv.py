@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+import importlib
+import os
+
 import pytest
 import torch
 from torch import nn
 
 import cod_detectors.ops.sparse as cs
 
-spconv = pytest.importorskip("spconv.pytorch", reason="spconv is not importable")
+if os.environ.get("COD_REQUIRE_SPCONV") == "1":  # CI (nox sets it): a missing spconv fails
+    spconv = importlib.import_module("spconv.pytorch")
+else:
+    spconv = pytest.importorskip("spconv.pytorch", reason="spconv is not importable")
 
 
 def random_sites(n: int, shape: list[int], batch: int, seed: int) -> torch.Tensor:
