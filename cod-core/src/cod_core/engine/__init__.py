@@ -16,14 +16,17 @@ from cod_core.engine.config import ConfigError, dump_toml, load_run_config
 from cod_core.engine.data import FrameLoadError
 from cod_core.engine.models import build_model, model_identity
 from cod_core.engine.noise import NOISE_PRESETS, parse_calibration_noise
+from cod_core.engine.predict import METHODS, MethodError, predict
 from cod_core.engine.result_files import write_label_frame, write_result_frame
 from cod_core.engine.trainer import TrainResult, train
 
 __all__ = [
+    "METHODS",
     "NOISE_PRESETS",
     "CheckpointError",
     "ConfigError",
     "FrameLoadError",
+    "MethodError",
     "TrainResult",
     "build_model",
     "dump_toml",
@@ -31,6 +34,7 @@ __all__ = [
     "load_run_config",
     "model_identity",
     "parse_calibration_noise",
+    "predict",
     "train",
     "write_label_frame",
     "write_result_frame",

@@ -21,6 +21,8 @@ __all__ = [
     "FrameLoadError",
     "FrameOrder",
     "FramesForLoader",
+    "LoadFailure",
+    "batches",
     "build_dataset",
     "frame_loader",
 ]
@@ -67,9 +69,17 @@ def build_dataset(
     return dataset
 
 
+class LoadFailure:
+    """What a worker returns for a frame that failed to load (raised in the main process by
+    :func:`batches`, so the message stays one line instead of a worker traceback)."""
+
+    def __init__(self, message: str) -> None:
+        self.message = message
+
+
 class FramesForLoader(Dataset):
-    """A dataset whose items are frames; a frame that fails to load raises
-    :class:`FrameLoadError` naming it (the DataLoader passes it on as one line)."""
+    """A dataset whose items are frames; a frame that fails to load becomes a
+    :class:`LoadFailure` naming it."""
 
     def __init__(self, frames: Sequence[Frame]) -> None:
         self.frames = frames
@@ -81,14 +91,12 @@ class FramesForLoader(Dataset):
         ids = getattr(self.frames, "frame_ids", None)
         return str(ids[index]) if ids is not None else f"#{index}"
 
-    def __getitem__(self, index: int) -> Frame:
+    def __getitem__(self, index: int) -> Frame | LoadFailure:
         try:
             return self.frames[index]
         except Exception as err:  # any reader error becomes one line
             message = str(err).splitlines()[0] if str(err) else type(err).__name__
-            raise FrameLoadError(
-                f"frame {self.frame_id(index)} failed to load: {message}"
-            ) from None
+            return LoadFailure(f"frame {self.frame_id(index)} failed to load: {message}")
 
     def set_epoch(self, epoch: int) -> None:
         if hasattr(self.frames, "set_epoch"):
@@ -97,17 +105,22 @@ class FramesForLoader(Dataset):
 
 class CollateFrames:
     """Frames → ``Batch`` at ``input_size``; with ``with_ground_truth`` also each frame's
-    ground truth as KITTI objects (as its label file reads) and the frames' ids."""
+    ground truth as KITTI objects (as its label file reads; None for an unlabelled frame)."""
 
     def __init__(self, input_size: tuple[int, int] | None, *, with_ground_truth: bool = False):
         self.input_size = input_size
         self.with_ground_truth = with_ground_truth
 
-    def __call__(self, frames: list[Frame]) -> Batch | tuple[Batch, list]:
+    def __call__(self, frames: list[Frame]) -> Batch | tuple[Batch, list] | LoadFailure:
+        for frame in frames:
+            if isinstance(frame, LoadFailure):
+                return frame
         batch = collate(frames, self.input_size)
         if not self.with_ground_truth:
             return batch
-        return batch, [as_written(frame_to_kitti(f)) for f in frames]
+        return batch, [
+            None if f.annotations is None else as_written(frame_to_kitti(f)) for f in frames
+        ]
 
 
 class FrameOrder(Sampler[int]):
@@ -152,6 +165,14 @@ class FrameOrder(Sampler[int]):
 
     def __len__(self) -> int:
         return len(self.indices())
+
+
+def batches(loader: DataLoader) -> Iterator[Any]:
+    """The loader's batches; a frame that failed to load raises :class:`FrameLoadError`."""
+    for item in loader:
+        if isinstance(item, LoadFailure):
+            raise FrameLoadError(item.message)
+        yield item
 
 
 def _worker_init(_worker_id: int) -> None:

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from cod_core.engine.data import FrameOrder, frame_loader
+from cod_core.engine.data import FrameOrder, batches, frame_loader
 from cod_core.engine.distributed import DistContext, gather_to_rank0
 from cod_core.engine.models import input_size
 from cod_core.kitti_objects import as_written, detections_to_kitti, image_only_to_kitti
@@ -116,7 +116,7 @@ def evaluate_model(
         with_ground_truth=True,
     )
     pairs: list[tuple[KittiObjects, KittiObjects]] = []
-    for batch, gt in loader:
+    for batch, gt in batches(loader):
         batch.targets = None
         detections = model(batch.to(context.device)).detections
         dt = result_objects(kind, detections, batch, class_names)

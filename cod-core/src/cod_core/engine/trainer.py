@@ -34,7 +34,7 @@ from cod_core.engine.checkpoint import (
     write_checkpoint,
 )
 from cod_core.engine.config import dump_toml
-from cod_core.engine.data import FrameOrder, build_dataset, frame_loader
+from cod_core.engine.data import FrameOrder, batches, build_dataset, frame_loader
 from cod_core.engine.distributed import DistContext, setup_distributed
 from cod_core.engine.ema import ModelEMA
 from cod_core.engine.evaluation import auto_metric, evaluate_model, metric_value
@@ -301,7 +301,7 @@ def train(
             )
             run.model.train()
             tick, ticked = time.perf_counter(), run.step
-            for batch in loader:
+            for batch in batches(loader):
                 loss, parts = run.train_step(batch)
                 if run.step % log_every == 0 or run.step == run.total_steps:
                     now = time.perf_counter()

@@ -1,0 +1,217 @@
+"""Prediction: a checkpoint's detections on a split, written as DESIGN.md's result layout.
+
+``OUT/data/<id>.txt`` (16 columns; line ``i`` = object ``i``), ``OUT/image_only/<id>.txt``,
+``OUT/label_2/<id>.txt`` (the frames' ground truth as KITTI labels, so that ``cod-eval`` reads
+every dataset alike) and ``OUT/meta.json``. Everything is written into a hidden staging folder
+first and moved into place at the end: a run that fails or is killed leaves no partial result
+folder (only a hidden ``.predict-*`` folder, removed by the next run).
+
+Methods: ``cod`` (a ``cod`` checkpoint's consistent detections), ``projection`` (the 3D
+detector's boxes projected through the used calibration) and ``matching`` (projected boxes
+paired with a separate RT-DETR's boxes, ``image_checkpoint``).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from cod_core.engine.checkpoint import CheckpointError, load_checkpoint, package_versions
+from cod_core.engine.data import FrameOrder, batches, build_dataset, frame_loader
+from cod_core.engine.evaluation import batch_frames
+from cod_core.engine.models import input_size
+from cod_core.engine.noise import parse_calibration_noise
+from cod_core.engine.progress import progress_bar
+from cod_core.engine.result_files import (
+    IMAGE_ONLY_DIR,
+    LABEL_DIR,
+    RESULT_DIR,
+    write_result_frame,
+)
+from cod_core.engine.threads import set_thread_pools
+from cod_core.errors import CodInputError
+from cod_eval import write_kitti_file
+from cod_eval.atomic import atomic_write_text
+
+__all__ = ["METHODS", "MethodError", "predict"]
+
+METHODS = ("cod", "projection", "matching")
+_STAGING_PREFIX = ".predict-"
+
+
+class MethodError(CodInputError):
+    """A method that the given checkpoints cannot run."""
+
+
+def _check_method(method: str, kind: str, image_kind: str | None, checkpoint: Path) -> None:
+    if method not in METHODS:
+        raise MethodError(f"unknown method {method!r}; methods: {', '.join(METHODS)}")
+    if method == "cod" and kind != "cod":
+        raise MethodError(
+            f"method cod needs a cod checkpoint, this one is {kind!r} "
+            "(use --method projection or matching for a LiDAR detector)",
+            path=checkpoint,
+        )
+    if method in ("projection", "matching") and kind not in ("cod", "lidar"):
+        raise MethodError(f"method {method} needs a 3D detector, this checkpoint is {kind!r}",
+                          path=checkpoint)  # fmt: skip
+    if method == "matching" and image_kind != "image":
+        what = "no --image-checkpoint" if image_kind is None else f"a {image_kind!r} checkpoint"
+        raise MethodError(f"method matching needs an image (RT-DETR) checkpoint, got {what}")
+
+
+class _Predictor:
+    """Runs one method on a batch and returns its ConsistentDetections."""
+
+    def __init__(self, method: str, model: nn.Module, kind: str, image_model: nn.Module | None):
+        self.method, self.kind, self.image_model = method, kind, image_model
+        self.detector = model if method == "cod" or kind == "lidar" else model.detector3d
+        target = image_model if method == "matching" else model if method == "cod" else None
+        self.input_size = None if target is None else input_size(target)
+
+    @torch.no_grad()
+    def __call__(self, batch: Any) -> list:
+        from cod_core.fusion import baselines
+
+        batch.targets = None
+        if self.method == "cod":
+            return self.detector(batch).detections
+        detections3d = self.detector(batch).detections
+        if self.method == "projection":
+            return baselines.projection(detections3d, batch)
+        detections2d = self.image_model(batch).detections
+        return baselines.matching(detections3d, detections2d, batch)
+
+
+def _clean_stale_staging(out_dir: Path) -> None:
+    for stale in out_dir.glob(f"{_STAGING_PREFIX}*"):
+        if stale.is_dir():
+            shutil.rmtree(stale, ignore_errors=True)
+
+
+def _publish(staging: Path, out_dir: Path) -> None:
+    """Move the staged folders and meta.json into ``out_dir``, replacing earlier results."""
+    for name in (RESULT_DIR, IMAGE_ONLY_DIR, LABEL_DIR):
+        new, old = staging / name, out_dir / name
+        if not new.is_dir():
+            continue
+        if old.exists():
+            trash = staging / f"old-{name}"
+            old.rename(trash)
+        new.rename(old)
+    (staging / "meta.json").replace(out_dir / "meta.json")
+
+
+def _meta(**fields: Any) -> str:
+    return json.dumps(fields, indent=2, default=str) + "\n"
+
+
+def predict(
+    *,
+    checkpoint: str | Path,
+    out_dir: str | Path,
+    method: str = "cod",
+    split: str = "val",
+    data_root: str | Path | None = None,
+    dataset: str | None = None,
+    image_checkpoint: str | Path | None = None,
+    calib_noise: str | Mapping[str, Any] | None = None,
+    seed: int = 0,
+    progress: bool = True,
+    batch_size: int | None = None,
+    num_workers: int | None = None,
+) -> Path:
+    """Write the result layout of ``method`` on ``split`` to ``out_dir``; returns ``out_dir``.
+
+    ``dataset``/``data_root`` default to the checkpoint config's; ``calib_noise`` (None = none)
+    is any spec :func:`~cod_core.engine.noise.parse_calibration_noise` takes, seeded by ``seed``.
+
+    Raises:
+        CodInputError: bad checkpoint (CheckpointError), method (MethodError), dataset root or
+            split, or a frame that fails to load (FrameLoadError, naming it).
+    """
+    checkpoint, out_dir = Path(checkpoint), Path(out_dir)
+    model, config = load_checkpoint(checkpoint)
+    kind = config["model"]["kind"]
+    image_model, image_kind, image_config = None, None, None
+    if image_checkpoint is not None:
+        image_model, image_config = load_checkpoint(image_checkpoint)
+        image_kind = image_config["model"]["kind"]
+        if tuple(image_config["model"]["class_names"]) != tuple(config["model"]["class_names"]):
+            raise CheckpointError(
+                f"image checkpoint classes {image_config['model']['class_names']} differ from "
+                f"{config['model']['class_names']}",
+                path=image_checkpoint,
+            )
+    _check_method(method, kind, image_kind, checkpoint)
+    set_thread_pools(config["runtime"]["threads"])
+    data_config = json.loads(json.dumps(config))  # a deep copy
+    if dataset is not None:
+        data_config["data"]["dataset"] = dataset
+    if data_root is not None:
+        data_config["data"]["root"] = str(data_root)
+    noise = parse_calibration_noise(calib_noise, seed=seed)
+    frames = build_dataset(data_config, split, train=False, calibration_noise=noise, seed=seed)
+    predictor = _Predictor(method, model, kind, image_model)
+    class_names = tuple(config["model"]["class_names"])
+    loader = frame_loader(
+        frames,
+        batch_size=batch_size or config["optimization"]["batch_size"],
+        input_size=predictor.input_size,
+        order=FrameOrder(len(frames), shuffle=False, seed=0),
+        num_workers=config["runtime"]["num_workers"] if num_workers is None else num_workers,
+        with_ground_truth=True,
+    )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _clean_stale_staging(out_dir)
+    staging = Path(tempfile.mkdtemp(prefix=_STAGING_PREFIX, dir=out_dir))
+    started = time.time()
+    try:
+        with progress_bar(progress) as bar:
+            task = bar.add_task(f"predict {method}", total=len(frames), info="")
+            for batch, ground_truth in batches(loader):
+                detections = predictor(batch)
+                for frame, det, gt in zip(batch_frames(batch), detections, ground_truth):
+                    write_result_frame(staging, frame, det, class_names)
+                    if gt is not None:
+                        write_kitti_file(staging / LABEL_DIR / f"{frame.frame_id}.txt", gt)
+                bar.update(task, advance=len(batch))
+        data = data_config["data"]
+        atomic_write_text(
+            staging / "meta.json",
+            _meta(
+                method=method,
+                kind=kind,
+                detector=config["model"]["detector"],
+                preset=config["model"]["preset"],
+                class_names=list(class_names),
+                checkpoint=str(checkpoint.resolve()),
+                image_checkpoint=None
+                if image_checkpoint is None
+                else str(Path(image_checkpoint).resolve()),
+                image_preset=None if image_config is None else image_config["model"]["preset"],
+                calibration_noise=None if noise is None else noise.to_dict(),
+                seed=seed,
+                dataset=data["dataset"],
+                data_root=str(data["root"]),
+                split=split,
+                frames=len(frames),
+                camera_frame="rectified camera of the dataset's own calibration",
+                ground_truth=LABEL_DIR,
+                seconds=round(time.time() - started, 3),
+                versions=package_versions(),
+                config=config,
+            ),
+        )
+        _publish(staging, out_dir)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return out_dir
