@@ -1,0 +1,74 @@
+"""Every registered detector (built-ins and installed plugins) builds into a
+ConsistencyDetector that trains and predicts on toy frames."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from cod_core.fusion import build_consistency_detector, build_image_detector
+from cod_core.plugins import list_detectors
+from cod_core.structures import ConsistentDetections, collate
+from cod_core.testing import toy_frames
+
+CLASSES = ("Car", "Pedestrian", "Cyclist")
+DETECTORS = [spec.name for spec in list_detectors()]
+
+
+def test_the_example_plugin_is_among_the_detectors() -> None:
+    assert {"pointpillars", "centerpoint"} <= set(DETECTORS)
+    if "bev-cluster" not in DETECTORS:
+        pytest.skip("the example plugin (cod-plugin-example) is not installed")
+
+
+@pytest.mark.parametrize("name", DETECTORS)
+def test_consistency_detector_conformance(name: str) -> None:
+    torch.manual_seed(0)
+    model = build_consistency_detector(detector=name, preset="tiny", class_names=CLASSES)
+    assert model.name == f"cod:{name}" and model.class_names == CLASSES
+    frames = toy_frames(2, seed=11, with_images=True, class_names=CLASSES)
+    batch = collate(frames, model.input_size)
+
+    model.train()
+    out = model(batch)
+    assert all(torch.isfinite(v).all() and v.ndim == 0 for v in out.losses.values())
+    image_keys = [k for k in out.losses if k.startswith("image/")]
+    lidar_keys = [k for k in out.losses if k.startswith("lidar/")]
+    assert image_keys
+    learned = any(p.requires_grad for p in model.detector3d.parameters())
+    assert bool(lidar_keys) == learned, (name, lidar_keys)
+    sum(out.losses.values()).backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.image_head.parameters())
+    if learned:
+        assert any(
+            p.grad is not None and p.grad.abs().sum() > 0 for p in model.detector3d.parameters()
+        )
+
+    model.eval()
+    with torch.no_grad():
+        result = model(batch)
+    assert len(result.detections) == len(frames)
+    for det, frame in zip(result.detections, frames):
+        assert isinstance(det, ConsistentDetections)
+        height, width = frame.image.shape[:2]
+        assert torch.isfinite(det.boxes2d).all() and torch.isfinite(det.scores).all()
+        assert (det.boxes2d >= 0).all() and (det.boxes2d[:, [0, 2]] <= width - 1).all()
+        assert (det.boxes2d[:, [1, 3]] <= height - 1).all()
+        assert ((det.scores >= 0) & (det.scores <= 1)).all()
+        assert set(det.labels.tolist()) <= set(range(len(CLASSES)))
+
+
+def test_image_detector_on_a_batch() -> None:
+    torch.manual_seed(0)
+    model = build_image_detector(preset="tiny", class_names=CLASSES)
+    assert model.name == "rtdetr" and model.input_size == (128, 384)
+    batch = collate(toy_frames(2, seed=12, with_images=True), model.input_size)
+    model.train()
+    out = model(batch)
+    assert out.losses and all(torch.isfinite(v) for v in out.losses.values())
+    sum(out.losses.values()).backward()
+    model.eval()
+    with torch.no_grad():
+        out = model(batch)
+    assert out.losses == {} and len(out.detections) == 2
+    assert (out.detections[0].boxes[:, 2] <= 1241).all()
