@@ -30,7 +30,9 @@ def cod_register_detectors(register: Callable[[DetectorSpec], None]) -> None:
     Call ``register(DetectorSpec(...))`` once per detector. The spec's ``build(preset,
     class_names, **overrides)`` must return an ``nn.Module`` satisfying
     :class:`cod_core.detector.Detector3D`; presets are data (``tiny`` for CPU, ``kitti`` with the
-    published layer plan). Names must be unique across all plugins.
+    published layer plan). Names must be unique across all plugins: a name an earlier plugin
+    took (built-ins come first) is refused and recorded against the later plugin (``cod plugins``).
+    Registration is collected first: a hook that raises registers nothing.
     """
 
 
@@ -45,4 +47,10 @@ def cod_register_datasets(register: Callable[[DatasetSpec], None]) -> None:
 
 @hookspec
 def cod_register_commands(cli: click.Group) -> None:
-    """Add click commands or groups to the ``cod`` command (``cli.add_command(...)``)."""
+    """Add click commands or groups to the ``cod`` command (``cli.add_command(...)``).
+
+    ``cli`` stands in for the ``cod`` group: ``@cli.command``, ``cli.add_command`` and
+    ``cli.commands["bench"].command(...)`` work, and the commands are added after the hook
+    returns. A command that exists already (``cod eval``, or an earlier plugin's) is never
+    replaced; the clash is recorded against this plugin.
+    """

@@ -131,7 +131,7 @@ class PluginRegistry:
                         name=ep.name,
                         distribution=dist,
                         version=version,
-                        rank=(group, dist, 0),
+                        rank=(group, dist, self._registrations),
                     )
             for module in filter(
                 None, (m.strip() for m in os.environ.get("COD_PLUGINS", "").split(","))
@@ -158,9 +158,7 @@ class PluginRegistry:
             self._register(plugin, name=name, distribution=distribution, version=version, rank=rank)
         except _NOT_RECORDED:
             raise
-        except (
-            BaseException
-        ) as exc:  # SystemExit too: a broken plugin must not take the others down
+        except BaseException as exc:  # SystemExit too: one broken plugin must not stop the rest
             key = name
             if name in self._infos and self._infos[name].error is None:
                 key = f"{name} ({distribution})"  # keep the plugin that holds the name listed
