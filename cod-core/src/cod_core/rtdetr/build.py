@@ -5,16 +5,18 @@ Overrides: a section name (``backbone``, ``encoder``, ``decoder``, ``criterion``
 ``postprocessor``) with a dict merges into that section; a top-level key (``hidden_dim``,
 ``input_size``) replaces it; any other key must name an option of exactly one section
 (``num_queries=100`` sets ``decoder.num_queries``; ``nhead`` is ambiguous, so use
-``decoder={"nhead": 4}``).
+``decoder={"nhead": 4}``). Presets inherit (``base = "r18"``) and overrides are strict
+(:func:`cod_core.presets.resolve_preset`): an option no preset sets is a :class:`PresetError`.
+The built model records ``name`` (``rtdetr``), ``preset`` (= ``variant``) and ``config``.
 """
 
 from __future__ import annotations
 
-import copy
-import tomllib
 from functools import cache
 from importlib import resources
 from typing import Any
+
+from cod_core.presets import PresetError, load_presets, record_preset, resolve_preset
 
 from .criterion import RTDETRCriterion
 from .matcher import HungarianMatcher
@@ -32,16 +34,13 @@ __all__ = [
 
 SECTIONS = ("backbone", "encoder", "decoder", "criterion", "matcher", "postprocessor")
 TOP_LEVEL = ("hidden_dim", "input_size")
-
-
-class PresetError(ValueError):
-    """Unknown variant or override."""
+_LABEL = "RT-DETR"
 
 
 @cache
 def _presets() -> dict[str, Any]:
-    text = resources.files(__package__).joinpath("presets.toml").read_text(encoding="utf-8")
-    return tomllib.loads(text)
+    resource = resources.files(__package__).joinpath("presets.toml")
+    return load_presets(resource, label="cod_core/rtdetr/presets.toml")
 
 
 def list_variants() -> list[str]:
@@ -49,36 +48,34 @@ def list_variants() -> list[str]:
     return sorted(_presets())
 
 
+def _nested_overrides(presets: dict[str, Any], variant: str, overrides: dict[str, Any]) -> dict:
+    """Bare option names (``num_queries=``) moved into the one section that has them."""
+    config = presets.get(variant, {})
+    nested: dict[str, Any] = {}
+    for key, value in overrides.items():
+        if key in SECTIONS and isinstance(value, dict):
+            nested.setdefault(key, {}).update(value)
+            continue
+        if key in SECTIONS or key in TOP_LEVEL:
+            nested[key] = value
+            continue
+        owners = [s for s in SECTIONS if key in config.get(s, {})]
+        if len(owners) != 1:
+            where = "no section" if not owners else f"sections {owners}"
+            raise PresetError(
+                f"override {key!r} matches {where}; pass it as <section>={{{key!r}: ...}} "
+                f"with a section in {SECTIONS}"
+            )
+        nested.setdefault(owners[0], {})[key] = value
+    return nested
+
+
 def resolve_config(variant: str = "r18", **overrides: Any) -> dict[str, Any]:
     """The preset ``variant`` with ``overrides`` applied (see the module docstring)."""
     presets = _presets()
-    if variant not in presets:
-        raise PresetError(
-            f"unknown RT-DETR variant {variant!r}; known: {', '.join(sorted(presets))}"
-        )
-    config = copy.deepcopy(presets[variant])
-    for key, value in overrides.items():
-        if key in SECTIONS:
-            if not isinstance(value, dict):
-                raise PresetError(f"override {key}= must be a dict of {key} options")
-            unknown = sorted(set(value) - set(config[key]))
-            if unknown and key != "backbone":
-                raise PresetError(
-                    f"unknown {key} option(s) {unknown}; known: {sorted(config[key])}"
-                )
-            config[key].update(value)
-        elif key in TOP_LEVEL:
-            config[key] = value
-        else:
-            owners = [s for s in SECTIONS if key in config[s]]
-            if len(owners) != 1:
-                where = "no section" if not owners else f"sections {owners}"
-                raise PresetError(
-                    f"override {key!r} matches {where}; pass it as <section>={{{key!r}: ...}} "
-                    f"with a section in {SECTIONS}"
-                )
-            config[owners[0]][key] = value
-    return config
+    nested = _nested_overrides(presets, variant, overrides) if variant in presets else {}
+    # backbone options are PResNet's keyword arguments (return_idx, ...), which it checks itself
+    return resolve_preset(presets, variant, nested, label=_LABEL, open_tables=("backbone",))
 
 
 def build_rtdetr(variant: str = "r18", num_classes: int = 80, **overrides: Any) -> RTDETR:
@@ -95,8 +92,7 @@ def build_rtdetr(variant: str = "r18", num_classes: int = 80, **overrides: Any) 
         input_size=config["input_size"],
     )
     model.variant = variant
-    model.config = config
-    return model
+    return record_preset(model, name="rtdetr", preset=variant, config=config)
 
 
 def build_criterion(

@@ -16,6 +16,7 @@ from typing import Any
 import torch
 
 from cod_core.plugins.specs import DetectorSpec
+from cod_core.presets import record_preset
 from cod_detectors.models.backbone3d_res import VoxelResBackBone8x
 from cod_detectors.models.bev_backbone import BaseBEVBackbone
 from cod_detectors.models.center_detector import CenterDetector3D
@@ -141,12 +142,12 @@ class CenterPoint(CenterDetector3D):
 
 def build(preset: str, class_names: Sequence[str], **overrides: Any) -> CenterPoint:
     """CenterPoint from the named preset of ``presets/centerpoint.toml`` and overrides."""
-    options = preset_config(NAME, preset, overrides)
-    options.pop("class_names", None)
+    config = preset_config(NAME, preset, overrides)
     try:
-        return CenterPoint(class_names=class_names, **options)
+        model = CenterPoint(class_names=class_names, **config)
     except TypeError as exc:
         raise ValueError(f"centerpoint preset {preset!r}: {exc}") from exc
+    return record_preset(model, name=NAME, preset=preset, config=config)
 
 
 def detector_spec() -> DetectorSpec:

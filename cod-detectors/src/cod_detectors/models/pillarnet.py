@@ -19,6 +19,7 @@ import torch
 from torch import nn
 
 from cod_core.plugins.specs import DetectorSpec
+from cod_core.presets import record_preset
 from cod_detectors.models.center_detector import CenterDetector3D
 from cod_detectors.models.center_head import (
     CenterDecodeConfig,
@@ -159,12 +160,12 @@ class PillarNet(CenterDetector3D):
 
 def build(preset: str, class_names: Sequence[str], **overrides: Any) -> PillarNet:
     """PillarNet from the named preset of ``presets/pillarnet.toml`` and overrides."""
-    options = preset_config(NAME, preset, overrides)
-    options.pop("class_names", None)
+    config = preset_config(NAME, preset, overrides)
     try:
-        return PillarNet(class_names=class_names, **options)
+        model = PillarNet(class_names=class_names, **config)
     except TypeError as exc:
         raise ValueError(f"pillarnet preset {preset!r}: {exc}") from exc
+    return record_preset(model, name=NAME, preset=preset, config=config)
 
 
 def detector_spec() -> DetectorSpec:

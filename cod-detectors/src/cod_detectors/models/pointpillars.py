@@ -13,10 +13,11 @@ from typing import Any
 import torch
 
 from cod_core.plugins.specs import DetectorSpec
+from cod_core.presets import record_preset
 from cod_detectors.models.anchor_detector import AnchorDetector3D
 from cod_detectors.models.bev_backbone import BaseBEVBackbone
 from cod_detectors.models.pillar_scatter import PointPillarsScatter
-from cod_detectors.models.preset_config import preset_config
+from cod_detectors.models.preset_config import ANCHOR_TABLES, preset_config
 from cod_detectors.models.vfe import PillarVFE
 from cod_detectors.presets import load_presets
 
@@ -58,9 +59,9 @@ class PointPillars(AnchorDetector3D):
 
 def build(preset: str, class_names: Sequence[str], **overrides: Any) -> PointPillars:
     """PointPillars from preset ``preset`` with ``overrides`` merged into its table."""
-    return PointPillars(
-        config=preset_config("pointpillars", preset, overrides), class_names=class_names
-    )
+    config = preset_config("pointpillars", preset, overrides, open_tables=ANCHOR_TABLES)
+    model = PointPillars(config=config, class_names=class_names)
+    return record_preset(model, name="pointpillars", preset=preset, config=config)
 
 
 def detector_spec() -> DetectorSpec:

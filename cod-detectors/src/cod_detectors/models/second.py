@@ -13,11 +13,12 @@ from typing import Any
 import torch
 
 from cod_core.plugins.specs import DetectorSpec
+from cod_core.presets import record_preset
 from cod_detectors.models.anchor_detector import AnchorDetector3D
 from cod_detectors.models.backbone3d import VoxelBackBone8x
 from cod_detectors.models.bev_backbone import BaseBEVBackbone
 from cod_detectors.models.height_compression import HeightCompression
-from cod_detectors.models.preset_config import preset_config
+from cod_detectors.models.preset_config import ANCHOR_TABLES, preset_config
 from cod_detectors.models.vfe import MeanVFE
 from cod_detectors.presets import load_presets
 
@@ -61,7 +62,9 @@ class SECOND(AnchorDetector3D):
 
 def build(preset: str, class_names: Sequence[str], **overrides: Any) -> SECOND:
     """SECOND from preset ``preset`` with ``overrides`` merged into its table."""
-    return SECOND(config=preset_config("second", preset, overrides), class_names=class_names)
+    config = preset_config("second", preset, overrides, open_tables=ANCHOR_TABLES)
+    model = SECOND(config=config, class_names=class_names)
+    return record_preset(model, name="second", preset=preset, config=config)
 
 
 def detector_spec() -> DetectorSpec:
