@@ -1,0 +1,133 @@
+"""Training: parameter groups, the schedule, the run's files, resume equal to an uninterrupted
+run, checkpoint errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from cod_core.engine import CheckpointError, build_model, load_checkpoint, train
+from cod_core.engine.checkpoint import read_checkpoint
+from cod_core.engine.optim import LearningRateFactor, parameter_groups
+from cod_core.fusion import build_image_detector
+
+
+def _log(out_dir, kind: str) -> list[dict]:
+    lines = (out_dir / "log.jsonl").read_text().splitlines()
+    return [r for r in map(json.loads, lines) if r["type"] == kind]
+
+
+def test_parameter_groups_decay_only_weights_and_scale_the_backbone():
+    model = build_image_detector(preset="tiny", class_names=("Car",))
+    groups = parameter_groups(model, lr=1e-3, weight_decay=0.05, backbone_lr_mult=0.1)
+    by_name = {g["name"]: g for g in groups}
+    assert set(by_name) == {"backbone/decay", "backbone/no_decay", "model/decay", "model/no_decay"}
+    assert by_name["backbone/decay"]["lr"] == pytest.approx(1e-4)
+    assert by_name["model/decay"]["lr"] == 1e-3
+    assert by_name["model/no_decay"]["weight_decay"] == 0.0
+    assert all(p.ndim > 1 for p in by_name["model/decay"]["params"])
+    ids = {id(p) for g in groups for p in g["params"]}
+    assert ids == {id(p) for p in model.parameters() if p.requires_grad}  # each exactly once
+    assert sum(len(g["params"]) for g in groups) == len(ids)
+    embeddings = [m.weight for m in model.modules() if isinstance(m, torch.nn.Embedding)]
+    no_decay = {id(p) for g in groups if g["weight_decay"] == 0 for p in g["params"]}
+    assert embeddings and all(id(w) in no_decay for w in embeddings)
+
+
+def test_schedule_warms_up_then_anneals():
+    f = LearningRateFactor(total_steps=110, schedule="cosine", warmup_steps=10,
+                           warmup_start_factor=0.1, min_lr_factor=0.01)  # fmt: skip
+    assert f(0) == pytest.approx(0.1) and f(10) == pytest.approx(1.0)
+    assert f(110) == pytest.approx(0.01) and f(60) == pytest.approx(0.505)
+    one = LearningRateFactor(total_steps=100, schedule="onecycle", min_lr_factor=0.01)
+    assert one(0) == pytest.approx(0.1) and one(30) == pytest.approx(1.0)
+    assert one(100) == pytest.approx(0.01)
+    assert max(one(s) for s in range(100)) == pytest.approx(1.0)
+
+
+def test_train_writes_config_checkpoints_log_and_evaluates(run_config, tmp_path):
+    config = run_config("eval.every_epochs=1", "optimization.ema=true")
+    result = train(config, out_dir=tmp_path, progress=False)
+    assert result.steps == 6 and not result.interrupted
+    assert (tmp_path / "config.toml").is_file() and result.last_checkpoint.is_file()
+    from cod_core.engine import load_run_config
+
+    assert load_run_config(tmp_path / "config.toml") == config  # the resolved config, saved
+    evals = _log(tmp_path, "eval")
+    assert [e["step"] for e in evals] == [4, 6]  # 8 frames / batch 2 = 4 steps per epoch
+    assert "map/3d/moderate" in evals[-1]["metrics"] and "cp/Car" in evals[-1]["metrics"]
+    assert len(_log(tmp_path, "train")) == 6
+    state = read_checkpoint(result.last_checkpoint)
+    assert state["config"] == config and state["step"] == 6 and state["ema"] is not None
+    assert {"torch", "cod-core"} <= set(state["versions"])
+    model, loaded_config = load_checkpoint(result.last_checkpoint)
+    ema_weights = state["ema"]["module"]
+    for name, value in model.state_dict().items():
+        torch.testing.assert_close(value, ema_weights[name], rtol=0, atol=0)  # EMA is evaluated
+    assert loaded_config == config and result.best_checkpoint is not None
+
+
+@pytest.mark.parametrize("ema", [False, True])
+def test_resume_reaches_the_uninterrupted_weights(run_config, tmp_path, ema):
+    config = run_config("eval.every_epochs=1", f"optimization.ema={str(ema).lower()}",
+                        "data.augment=true")  # fmt: skip
+    full = train(config, out_dir=tmp_path / "full", progress=False)
+    stopped = train(config, out_dir=tmp_path / "cut", progress=False, stop_at_step=3)
+    assert stopped.interrupted and stopped.steps == 3
+    resumed = train(config, out_dir=tmp_path / "cut", progress=False, resume=True)
+    assert resumed.steps == 6
+    a, b = read_checkpoint(full.last_checkpoint), read_checkpoint(resumed.last_checkpoint)
+    for name, value in a["model"].items():
+        torch.testing.assert_close(b["model"][name], value, rtol=0, atol=1e-6)
+    for pa, pb in zip(a["optimizer"]["state"].values(), b["optimizer"]["state"].values()):
+        torch.testing.assert_close(pb["exp_avg_sq"], pa["exp_avg_sq"], rtol=0, atol=1e-6)
+    if ema:
+        for name, value in a["ema"]["module"].items():
+            torch.testing.assert_close(b["ema"]["module"][name], value, rtol=0, atol=1e-6)
+    losses_full = [r["loss"] for r in _log(tmp_path / "full", "train")]
+    losses_cut = [r["loss"] for r in _log(tmp_path / "cut", "train")]
+    assert losses_cut == pytest.approx(losses_full, abs=1e-6)  # the next losses too
+    assert a["scheduler"]["last_epoch"] == b["scheduler"]["last_epoch"] == 6
+
+
+def test_resume_refuses_another_detector_and_damaged_files(run_config, tmp_path):
+    train(run_config("optimization.max_steps=1"), out_dir=tmp_path, progress=False)
+    other = run_config("optimization.max_steps=2", "model.detector=second")
+    with pytest.raises(CheckpointError, match="another model: detector is 'pointpillars'"):
+        train(other, out_dir=tmp_path, progress=False, resume=True)
+    classes = run_config("optimization.max_steps=2", "model.class_names=['Car','Cyclist']")
+    with pytest.raises(CheckpointError, match="class_names"):
+        train(classes, out_dir=tmp_path, progress=False, resume=True)
+    last = tmp_path / "checkpoints" / "last.pt"
+    data = last.read_bytes()
+    last.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="corrupt or truncated") as info:
+        load_checkpoint(last)
+    assert "\n" not in str(info.value) and str(last) in str(info.value)
+    last.write_bytes(b"garbage")
+    with pytest.raises(CheckpointError, match="corrupt or truncated"):
+        load_checkpoint(last)
+    torch.save({"weights": 1}, last)
+    with pytest.raises(CheckpointError, match="not a COD checkpoint"):
+        load_checkpoint(last)
+    with pytest.raises(CheckpointError, match="not found"):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_expected_identity_and_weights_that_do_not_fit(run_config, tmp_path):
+    config = run_config("optimization.max_steps=1")
+    train(config, out_dir=tmp_path, progress=False)
+    last = tmp_path / "checkpoints" / "last.pt"
+    expected = {**read_checkpoint(last)["identity"], "detector": "centerpoint"}
+    with pytest.raises(CheckpointError, match="detector is 'pointpillars'"):
+        load_checkpoint(last, expected=expected)
+    state = read_checkpoint(last)
+    state["model"] = build_model(run_config("model.detector=second")).state_dict()
+    from cod_core.engine.checkpoint import write_checkpoint
+
+    write_checkpoint(last, {k: v for k, v in state.items() if k not in ("format", "versions",
+                                                                        "format_version")})  # fmt: skip
+    with pytest.raises(CheckpointError, match="weights do not fit the model"):
+        load_checkpoint(last)
