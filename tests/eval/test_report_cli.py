@@ -190,7 +190,8 @@ def test_cli_errors_are_one_line(tmp_path: Path) -> None:
     assert res.exit_code == 2 and "unknown class 'Bus'" in res.output
 
 
-def test_cli_empty_result_dir_warns_and_reports_zero(tmp_path: Path) -> None:
+def test_cli_empty_result_dir_is_an_error(tmp_path: Path) -> None:
+    """No result file at all: the library warns and scores 0; the CLI exits 1, one line."""
     gt, res_dir = tmp_path / "gt", tmp_path / "res"
     gt.mkdir()
     res_dir.mkdir()
@@ -198,9 +199,10 @@ def test_cli_empty_result_dir_warns_and_reports_zero(tmp_path: Path) -> None:
     res = CliRunner().invoke(
         main, ["kitti", str(gt), str(res_dir), "--json", str(tmp_path / "o.json")]
     )
-    assert res.exit_code == 0
+    assert res.exit_code == 1
     assert res.output.count("no result files") == 1
-    assert json.loads((tmp_path / "o.json").read_text())["kitti"]["Car"]["3d"]["R40"] == [0, 0, 0]
+    assert res.stderr.strip().splitlines()[-1].startswith(f"Error: {res_dir}: no result files")
+    assert not (tmp_path / "o.json").exists()
 
 
 def test_version_and_help() -> None:

@@ -37,11 +37,15 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from pathlib import Path
-
-from cod_eval.atomic import atomic_write_text
+from cod_eval.atomic import write_bytes_atomic, write_text_atomic
 from cod_eval.consistency import evaluate_cp_frames
-from cod_eval.evaluate import CPEvaluator, KittiEvaluator, evaluate_cp, evaluate_kitti
+from cod_eval.evaluate import (
+    CPEvaluator,
+    EvaluatorState,
+    KittiEvaluator,
+    evaluate_cp,
+    evaluate_kitti,
+)
 from cod_eval.iou import (
     iou_2d,
     iou_2d_paired,
@@ -57,16 +61,11 @@ from cod_eval.kitti_format import (
     KittiObjects,
     format_kitti_lines,
     read_kitti_file,
+    write_kitti_file,
 )
 from cod_eval.kitti_protocol import evaluate_kitti_frames
 from cod_eval.report import cp_tables, kitti_tables, write_json, write_markdown
 from cod_eval.results import CPClassResult, CPResult, KittiResult, MetricAP, PRCurve
-
-
-def write_kitti_file(path: str | Path, objects: KittiObjects) -> Path:
-    """Write ``objects`` as a KITTI label (no scores) or result (with scores) file, atomically."""
-    return atomic_write_text(path, format_kitti_lines(objects))
-
 
 __all__ = [
     "DEFAULT_CLASSES",
@@ -75,6 +74,7 @@ __all__ = [
     "CPClassResult",
     "CPEvaluator",
     "CPResult",
+    "EvaluatorState",
     "KittiEvaluator",
     "KittiFormatError",
     "KittiObjects",
@@ -99,7 +99,9 @@ __all__ = [
     "load_kitti_dirs",
     "read_kitti_file",
     "read_split",
+    "write_bytes_atomic",
     "write_json",
     "write_kitti_file",
     "write_markdown",
+    "write_text_atomic",
 ]

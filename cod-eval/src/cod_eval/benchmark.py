@@ -22,7 +22,7 @@ from typing import Any
 
 from cod_eval.consistency import evaluate_cp_frames
 from cod_eval.kitti_dirs import load_kitti_dirs
-from cod_eval.kitti_format import KittiObjects
+from cod_eval.kitti_objects import KittiObjects
 from cod_eval.kitti_protocol import evaluate_kitti_frames
 
 __all__ = ["KITTI_VAL_FRAMES", "run_benchmark", "tile_frames", "write_tiled_dirs"]

@@ -7,23 +7,28 @@ installed (see :mod:`cod_eval.cod_plugin`).
 from __future__ import annotations
 
 import json
+import math
 import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import click
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from cod_eval import __version__
-from cod_eval.kitti_classes import DEFAULT_CLASSES, DIFFICULTIES, METRICS, normalize_class
-from cod_eval.kitti_dirs import list_frame_ids, read_split
-from cod_eval.kitti_format import KittiFormatError
+from cod_eval.atomic import check_dir_target, check_file_target
+from cod_eval.kitti_classes import DEFAULT_CLASSES, DIFFICULTIES, METRICS, normalize_classes
+from cod_eval.kitti_columns import KittiFormatError
+from cod_eval.kitti_dirs import NoResultsWarning, list_frame_ids, read_split
+from cod_eval.results import CPResult, KittiResult
 
 __all__ = ["cp_command", "kitti_command", "main"]
 
 PROGRESS_MIN_FRAMES = 1000  # show a progress bar from this many frames on
+HELP_OPTIONS = {"help_option_names": ["-h", "--help"]}
 
 
 def _split_list(values: tuple[str, ...], default: tuple[str, ...]) -> tuple[str, ...]:
@@ -33,7 +38,7 @@ def _split_list(values: tuple[str, ...], default: tuple[str, ...]) -> tuple[str,
 
 def _classes(values: tuple[str, ...]) -> tuple[str, ...]:
     try:
-        return tuple(normalize_class(c) for c in _split_list(values, DEFAULT_CLASSES))
+        return normalize_classes(_split_list(values, DEFAULT_CLASSES))
     except ValueError as err:
         raise click.BadParameter(str(err), param_hint="--classes") from None
 
@@ -66,31 +71,101 @@ def _progress(console: Console, n: int) -> Iterator[Callable[[int, int], None] |
         yield update
 
 
+def _os_error_line(err: OSError) -> str:
+    """``FILE: problem`` for an OSError (``[Errno 13] Permission denied: 'x'`` → ``x: ...``)."""
+    if err.filename is None:
+        return err.strerror or str(err)
+    where = f"{err.filename} -> {err.filename2}" if err.filename2 else str(err.filename)
+    return f"{where}: {err.strerror or err}"
+
+
+class _Collected:
+    """What the evaluation block left behind: no-result warnings and numpy's complaints."""
+
+    def __init__(self) -> None:
+        self.no_results: list[str] = []
+        self.numeric: list[str] = []
+
+
 @contextmanager
-def _clean_errors() -> Iterator[None]:
-    """Turn input errors into one-line click errors; keep load warnings for printing."""
+def _clean_errors() -> Iterator[_Collected]:
+    """Turn input and file errors into one-line click errors; record warnings instead of
+    letting them reach stderr (the caller prints them as one line each)."""
+    collected = _Collected()
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)
-            yield
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            yield collected
     except (KittiFormatError, ValueError) as err:
         raise click.ClickException(str(err)) from None
+    except OSError as err:
+        raise click.ClickException(_os_error_line(err)) from None
+    for item in caught:
+        if issubclass(item.category, NoResultsWarning):
+            collected.no_results.append(str(item.message))
+        elif (
+            issubclass(item.category, RuntimeWarning) and str(item.message) not in collected.numeric
+        ):
+            collected.numeric.append(str(item.message))
 
 
-def _print_messages(messages: list[str]) -> None:
-    for message in messages:
-        click.echo(f"Warning: {message}", err=True)
+def _print_messages(result: KittiResult | CPResult, collected: _Collected) -> None:
+    """The result's messages and numpy's warnings as one ``Warning:`` line each; exit 1
+    (after them) when no frame has a result file."""
+    for message in result.messages:
+        if message not in collected.no_results:
+            click.echo(f"Warning: {message}", err=True)
+    for message in collected.numeric:
+        click.echo(
+            f"Warning: numpy reported {message!r} during evaluation (extreme input values?)",
+            err=True,
+        )
+    if collected.no_results:
+        raise click.ClickException(collected.no_results[0])
 
 
-_gt_arg = click.argument(
-    "gt_label_dir", type=click.Path(file_okay=False, path_type=Path), metavar="GT_LABEL_DIR"
-)
-_res_arg = click.argument(
-    "result_dir", type=click.Path(file_okay=False, path_type=Path), metavar="RESULT_DIR"
-)
+def _check_targets(
+    json_out: Path | None, md_out: Path | None, plot_dir: Path | None = None
+) -> None:
+    """Fail before any work when a report cannot be written (or matplotlib is missing)."""
+    try:
+        for path in (json_out, md_out):
+            if path is not None:
+                check_file_target(path)
+        if plot_dir is not None:
+            check_dir_target(plot_dir)
+    except OSError as err:
+        raise click.ClickException(_os_error_line(err)) from None
+    if plot_dir is not None:
+        from cod_eval.plots import PlotUnavailableError, require_matplotlib
+
+        try:
+            require_matplotlib()
+        except PlotUnavailableError as err:
+            raise click.ClickException(str(err)) from None
+
+
+def _write_reports(write: Callable[[], Any]) -> None:
+    try:
+        write()
+    except OSError as err:
+        raise click.ClickException(_os_error_line(err)) from None
+
+
+def _finite_threshold(
+    ctx: click.Context, param: click.Parameter, value: float | None
+) -> float | None:
+    if value is not None and not math.isfinite(value):
+        raise click.BadParameter(f"must be a finite number, got {value}")
+    return value
+
+
+# Paths are checked by the loaders and _check_targets (exit 1, one line), not by click.
+_gt_arg = click.argument("gt_label_dir", type=click.Path(path_type=Path), metavar="GT_LABEL_DIR")
+_res_arg = click.argument("result_dir", type=click.Path(path_type=Path), metavar="RESULT_DIR")
 _split_opt = click.option(
     "--split",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=click.Path(path_type=Path),
     default=None,
     help="File with one frame id per line (default: every label file).",
 )
@@ -101,17 +176,17 @@ _classes_opt = click.option(
     "Truck, Person_sitting).",
 )
 _json_opt = click.option(
-    "--json", "json_out", type=click.Path(dir_okay=False, path_type=Path), help="Write JSON here."
+    "--json", "json_out", type=click.Path(path_type=Path), help="Write JSON here."
 )
 _md_opt = click.option(
     "--markdown",
     "md_out",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=click.Path(path_type=Path),
     help="Write a Markdown report here.",
 )
 
 
-@click.command("kitti")
+@click.command("kitti", context_settings=HELP_OPTIONS)
 @_gt_arg
 @_res_arg
 @_split_opt
@@ -135,8 +210,8 @@ _md_opt = click.option(
 @_md_opt
 @click.option(
     "--plot-dir",
-    type=click.Path(file_okay=False, path_type=Path),
-    help="Write precision-recall PNGs here (needs cod-eval[plot]).",
+    type=click.Path(path_type=Path),
+    help="Write precision-recall PNGs here (needs cod-eval[plot]: matplotlib).",
 )
 def kitti_command(
     gt_label_dir: Path,
@@ -163,9 +238,13 @@ def kitti_command(
         raise click.BadParameter(
             f"unknown metric(s) {', '.join(bad)}; use {', '.join(METRICS)}", param_hint="--metrics"
         )
+    _check_targets(json_out, md_out, plot_dir)
     console = Console(stderr=True)
     variant = "R40" if r40 else "R11"
-    with _clean_errors(), _progress(console, _count_frames(gt_label_dir, split)) as on_frame:
+    with (
+        _clean_errors() as collected,
+        _progress(console, _count_frames(gt_label_dir, split)) as on_frame,
+    ):
         result = evaluate_kitti(
             gt_label_dir,
             result_dir,
@@ -175,24 +254,25 @@ def kitti_command(
             overlaps=overlaps,
             on_frame=on_frame,
         )
-    _print_messages(result.messages)
+    _print_messages(result, collected)
+
+    def write() -> None:
+        if json_out:
+            write_json(json_out, result)
+        if md_out:
+            write_markdown(md_out, result, variant=variant)
+        if plot_dir:
+            from cod_eval.plots import write_pr_curves
+
+            write_pr_curves(result, plot_dir)
+
+    _write_reports(write)
     out = Console()
     for table in kitti_tables(result, variant=variant):
         out.print(table)
-    if json_out:
-        write_json(json_out, result)
-    if md_out:
-        write_markdown(md_out, result, variant=variant)
-    if plot_dir:
-        from cod_eval.plots import PlotUnavailableError, write_pr_curves
-
-        try:
-            write_pr_curves(result, plot_dir)
-        except PlotUnavailableError as err:
-            raise click.ClickException(str(err)) from None
 
 
-@click.command("cp")
+@click.command("cp", context_settings=HELP_OPTIONS)
 @_gt_arg
 @_res_arg
 @_split_opt
@@ -200,7 +280,11 @@ def kitti_command(
 @click.option("--iou-3d", type=click.FloatRange(0, 1), default=0.5, show_default=True)
 @click.option("--iou-2d", type=click.FloatRange(0, 1), default=0.5, show_default=True)
 @click.option(
-    "--score-threshold", type=float, default=None, help="Drop result lines scoring below this."
+    "--score-threshold",
+    type=float,
+    default=None,
+    callback=_finite_threshold,
+    help="Drop result lines scoring below this (a finite number).",
 )
 @click.option(
     "--difficulty",
@@ -222,12 +306,23 @@ def cp_command(
     json_out: Path | None,
     md_out: Path | None,
 ) -> None:
-    """Consistency Precision of RESULT_DIR against GT_LABEL_DIR (see DESIGN.md)."""
+    """Consistency Precision (CP) of RESULT_DIR against GT_LABEL_DIR.
+
+    Per frame and class, result lines and ground-truth objects are matched one-to-one
+    (Hungarian algorithm on 3D IoU, pairs below --iou-3d dropped). A matched pair is a
+    true consistent detection (TCD) when its 2D boxes also overlap by at least --iou-2d:
+    the camera and LiDAR views agree on the object. CP = 100 * TCD / ground-truth objects;
+    TCD/results is the same count over the result lines (a precision).
+    """
     from cod_eval.evaluate import evaluate_cp
     from cod_eval.report import cp_tables, write_json, write_markdown
 
+    _check_targets(json_out, md_out)
     console = Console(stderr=True)
-    with _clean_errors(), _progress(console, _count_frames(gt_label_dir, split)) as on_frame:
+    with (
+        _clean_errors() as collected,
+        _progress(console, _count_frames(gt_label_dir, split)) as on_frame,
+    ):
         result = evaluate_cp(
             gt_label_dir,
             result_dir,
@@ -239,17 +334,21 @@ def cp_command(
             difficulty=difficulty,
             on_frame=on_frame,
         )
-    _print_messages(result.messages)
+    _print_messages(result, collected)
+
+    def write() -> None:
+        if json_out:
+            write_json(json_out, result)
+        if md_out:
+            write_markdown(md_out, result)
+
+    _write_reports(write)
     out = Console()
     for table in cp_tables(result):
         out.print(table)
-    if json_out:
-        write_json(json_out, result)
-    if md_out:
-        write_markdown(md_out, result)
 
 
-@click.command("bench")
+@click.command("bench", context_settings=HELP_OPTIONS)
 @click.argument("fixture_dir", type=click.Path(file_okay=False, exists=True, path_type=Path))
 @click.option("--frames", type=click.IntRange(1), default=3769, show_default=True)
 @click.option("--repeats", type=click.IntRange(1), default=5, show_default=True)
@@ -262,7 +361,7 @@ def bench_command(fixture_dir: Path, frames: int, repeats: int) -> None:
     click.echo(json.dumps(report, indent=2))
 
 
-@click.group(name="cod-eval")
+@click.group(name="cod-eval", context_settings=HELP_OPTIONS)
 @click.version_option(__version__, prog_name="cod-eval")
 def main() -> None:
     """KITTI AP (official devkit protocol) and Consistency Precision, without torch."""

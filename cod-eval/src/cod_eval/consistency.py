@@ -19,6 +19,7 @@ through ``scipy.optimize.linear_sum_assignment`` on the frame's full matrix.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -30,9 +31,9 @@ from cod_eval.kitti_classes import (
     MAX_OCCLUSION,
     MAX_TRUNCATION,
     MIN_HEIGHT,
-    normalize_class,
+    normalize_classes,
 )
-from cod_eval.kitti_format import KittiObjects
+from cod_eval.kitti_objects import KittiObjects
 from cod_eval.object_table import ObjectTable, within_frame_pairs
 from cod_eval.results import CPClassResult, CPResult
 
@@ -140,7 +141,9 @@ def evaluate_cp_frames(
     for name, value in (("iou_3d", iou_3d), ("iou_2d", iou_2d)):
         if not 0.0 <= value <= 1.0:
             raise ValueError(f"{name} must lie in [0, 1], got {value}")
-    classes = tuple(normalize_class(c) for c in classes)
+    if score_threshold is not None and not math.isfinite(score_threshold):
+        raise ValueError(f"score_threshold must be a finite number, got {float(score_threshold)}")
+    classes = normalize_classes(classes)
     gt_table = ObjectTable.from_frames(gt)
     dt_table = ObjectTable.from_frames(dt)
     per_class = {

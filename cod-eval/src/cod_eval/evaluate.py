@@ -3,22 +3,26 @@
 - :func:`evaluate_kitti` / :func:`evaluate_cp` read a KITTI label folder and a result folder
   (``RESULT_DIR`` itself or its ``data/``), optionally restricted to a split file.
 - :class:`KittiEvaluator` / :class:`CPEvaluator` collect frames with ``process(gt, dt)``
-  and compute with ``evaluate()`` (for a training or prediction loop).
+  and compute with ``evaluate()`` (for a training or prediction loop); across ranks,
+  ``state()`` is gathered and ``merge(states)`` joins them (see :class:`_FrameCollector`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from cod_eval.consistency import evaluate_cp_frames
 from cod_eval.kitti_classes import DEFAULT_CLASSES, METRICS
 from cod_eval.kitti_dirs import load_kitti_dirs
-from cod_eval.kitti_format import KittiObjects
+from cod_eval.kitti_objects import KittiObjects
 from cod_eval.kitti_protocol import evaluate_kitti_frames
 from cod_eval.results import CPResult, KittiResult
 
-__all__ = ["CPEvaluator", "KittiEvaluator", "evaluate_cp", "evaluate_kitti"]
+__all__ = ["CPEvaluator", "EvaluatorState", "KittiEvaluator", "evaluate_cp", "evaluate_kitti"]
 
 Progress = Callable[[int, int], None]
 
@@ -73,10 +77,41 @@ def evaluate_cp(
     )
 
 
-class _FrameCollector:
+@dataclass(frozen=True, kw_only=True, eq=False)
+class EvaluatorState:
+    """The frames one evaluator collected, with its settings: picklable (strings, tuples and
+    numpy arrays only), for ``torch.distributed.all_gather_object``.
+
+    ``evaluator`` names the class (``"KittiEvaluator"`` / ``"CPEvaluator"``), ``settings``
+    its constructor arguments, ``gt`` and ``dt`` the processed frames in order.
+    """
+
+    evaluator: str
+    settings: tuple[tuple[str, Any], ...]
+    gt: tuple[KittiObjects, ...]
+    dt: tuple[KittiObjects, ...]
+
+
+class _FrameCollector(ABC):
+    """Frame collection shared by the evaluators, with the gather seam for several ranks.
+
+    Distributed evaluation (what the engine does; cod-eval itself never imports torch)::
+
+        evaluator.process(gt, dt)  # on every rank, for the rank's frames
+        states = [None] * world_size
+        torch.distributed.all_gather_object(states, evaluator.state())
+        if rank == 0:
+            evaluator.merge(states)  # own state included: its frames are not added twice
+            result = evaluator.evaluate()
+    """
+
     def __init__(self) -> None:
         self._gt: list[KittiObjects] = []
         self._dt: list[KittiObjects] = []
+
+    @abstractmethod
+    def _settings(self) -> tuple[tuple[str, Any], ...]:
+        """The constructor arguments, as ``(name, value)`` pairs (compared by :meth:`merge`)."""
 
     def process(self, gt: KittiObjects, dt: KittiObjects) -> None:
         """Add one frame: its ground truth and its results (same ``frame_id``)."""
@@ -91,6 +126,39 @@ class _FrameCollector:
 
     def __len__(self) -> int:
         return len(self._gt)
+
+    def state(self) -> EvaluatorState:
+        """The collected frames and the settings, picklable (see :class:`EvaluatorState`)."""
+        return EvaluatorState(
+            evaluator=type(self).__name__,
+            settings=self._settings(),
+            gt=tuple(self._gt),
+            dt=tuple(self._dt),
+        )
+
+    def merge(self, states: Iterable[EvaluatorState]) -> None:
+        """Add the frames of ``states`` (e.g. every rank's :meth:`state`), then order all
+        frames by ``frame_id``.
+
+        A frame id already held is not added again: a distributed sampler pads the last
+        batch with repeated frames, and the own state may be among ``states``. A state of
+        another evaluator class or with other settings is a ValueError.
+        """
+        held = {g.frame_id for g in self._gt}
+        for state in states:
+            if state.evaluator != type(self).__name__ or state.settings != self._settings():
+                raise ValueError(
+                    f"cannot merge the state of a {state.evaluator} {dict(state.settings)} "
+                    f"into a {type(self).__name__} {dict(self._settings())}"
+                )
+            for g, d in zip(state.gt, state.dt):
+                if g.frame_id not in held:
+                    held.add(g.frame_id)
+                    self._gt.append(g)
+                    self._dt.append(d)
+        order = sorted(range(len(self._gt)), key=lambda i: self._gt[i].frame_id)
+        self._gt = [self._gt[i] for i in order]
+        self._dt = [self._dt[i] for i in order]
 
 
 class KittiEvaluator(_FrameCollector):
@@ -107,6 +175,9 @@ class KittiEvaluator(_FrameCollector):
         self.classes = tuple(classes)
         self.metrics = tuple(metrics)
         self.overlaps = overlaps
+
+    def _settings(self) -> tuple[tuple[str, Any], ...]:
+        return (("classes", self.classes), ("metrics", self.metrics), ("overlaps", self.overlaps))
 
     def evaluate(self) -> KittiResult:
         return evaluate_kitti_frames(
@@ -132,6 +203,15 @@ class CPEvaluator(_FrameCollector):
         self.iou_2d = iou_2d
         self.score_threshold = score_threshold
         self.difficulty = difficulty
+
+    def _settings(self) -> tuple[tuple[str, Any], ...]:
+        return (
+            ("classes", self.classes),
+            ("iou_3d", self.iou_3d),
+            ("iou_2d", self.iou_2d),
+            ("score_threshold", self.score_threshold),
+            ("difficulty", self.difficulty),
+        )
 
     def evaluate(self) -> CPResult:
         return evaluate_cp_frames(

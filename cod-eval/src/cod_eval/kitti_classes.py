@@ -8,6 +8,7 @@ the values of the widespread Python port (``kitti_object_eval_python``) are used
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Literal
 
 __all__ = [
@@ -21,6 +22,7 @@ __all__ = [
     "SUPPORTED_CLASSES",
     "min_overlap",
     "normalize_class",
+    "normalize_classes",
 ]
 
 Metric = Literal["bbox", "bev", "3d", "aos"]
@@ -70,6 +72,20 @@ def normalize_class(name: str) -> str:
         if known.lower() == name.strip().lower():
             return known
     raise ValueError(f"unknown class {name!r}; supported: {', '.join(SUPPORTED_CLASSES)}")
+
+
+def normalize_classes(names: Sequence[str]) -> tuple[str, ...]:
+    """Canonical spellings of ``names``; ValueError for an unknown class or one given twice
+    (it would weigh twice in the mean AP)."""
+    if isinstance(names, str):
+        names = (names,)
+    out: list[str] = []
+    for name in names:
+        canonical = normalize_class(name)
+        if canonical in out:
+            raise ValueError(f"class {canonical} is given twice; list each class once")
+        out.append(canonical)
+    return tuple(out)
 
 
 def min_overlap(class_name: str, metric: str, overlaps: str = "strict") -> float:

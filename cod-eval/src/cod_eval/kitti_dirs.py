@@ -9,25 +9,22 @@ from __future__ import annotations
 
 import os
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from cod_eval.kitti_format import (
-    FileKind,
-    KittiFormatError,
-    KittiObjects,
-    parse_kitti_files,
-    read_text,
-)
+from cod_eval.kitti_columns import FileKind, KittiFormatError
+from cod_eval.kitti_objects import KittiObjects
+from cod_eval.kitti_reader import parse_kitti_files, read_text
 
 __all__ = ["LoadedFrames", "list_frame_ids", "load_kitti_dirs", "read_split", "resolve_result_dir"]
 
 
 class NoResultsWarning(UserWarning):
-    """The result folder holds no result files: every frame counts as undetected."""
+    """No frame has a result file (none in the folder, or none naming a ground-truth
+    frame): every frame counts as undetected and every AP is 0."""
 
 
 @dataclass(kw_only=True)
@@ -42,41 +39,72 @@ class LoadedFrames:
 
 
 def read_split(path: str | Path) -> list[str]:
-    """Frame ids of a split file: one id per line, blank lines and ``#`` comments skipped."""
+    """Frame ids of a split file: one id per line, blank lines and ``#`` comments skipped.
+
+    A frame listed twice is an error (it would count its ground truth twice).
+    """
     path = Path(path)
-    if not path.is_file():
+    if not path.exists() and not path.is_symlink():
         raise KittiFormatError(f"{path}: split file not found")
-    ids = []
-    for line in read_text(path).splitlines():
+    ids: list[str] = []
+    first_line: dict[str, int] = {}
+    for line_no, line in enumerate(read_text(path).splitlines(), start=1):
         token = line.split("#", 1)[0].strip()
-        if token:
-            if len(token.split()) != 1:
-                raise KittiFormatError(f"{path}: expected one frame id per line, got {line!r}")
-            ids.append(token)
+        if not token:
+            continue
+        if len(token.split()) != 1:
+            raise KittiFormatError(
+                f"{path}:{line_no}: expected one frame id per line, got {line!r}"
+            )
+        if token in first_line:
+            raise KittiFormatError(
+                f"{path}:{line_no}: frame {token!r} is listed twice (first on line "
+                f"{first_line[token]}); it would count twice"
+            )
+        first_line[token] = line_no
+        ids.append(token)
     if not ids:
         raise KittiFormatError(f"{path}: split file lists no frames")
     return ids
 
 
+def _folder(path: Path, what: str) -> Path:
+    if not path.is_dir():
+        problem = "is not a folder" if path.exists() else "not found"
+        raise KittiFormatError(f"{path}: {what} {problem}")
+    return path
+
+
 def list_frame_ids(gt_dir: str | Path) -> list[str]:
     """The frame ids (file stems) of all ``*.txt`` files in ``gt_dir``, sorted."""
-    gt_dir = Path(gt_dir)
-    if not gt_dir.is_dir():
-        raise KittiFormatError(f"{gt_dir}: ground-truth label folder not found")
+    gt_dir = _folder(Path(gt_dir), "ground-truth label folder")
     ids = sorted(p.stem for p in gt_dir.glob("*.txt"))
     if not ids:
         raise KittiFormatError(f"{gt_dir}: no label files (*.txt) in the ground-truth folder")
     return ids
 
 
-def resolve_result_dir(result_dir: str | Path) -> Path:
-    """The folder that holds the result ``.txt`` files: ``result_dir`` or its ``data/``."""
-    result_dir = Path(result_dir)
-    if not result_dir.is_dir():
-        raise KittiFormatError(f"{result_dir}: result folder not found")
+def _txt_names(folder: Path) -> set[str]:
+    return {name for name in os.listdir(folder) if name.endswith(".txt")}
+
+
+def resolve_result_dir(result_dir: str | Path, frame_ids: Sequence[str] | None = None) -> Path:
+    """The folder that holds the result ``.txt`` files: ``result_dir`` or its ``data/``.
+
+    ``data/`` is taken when ``result_dir`` itself holds no ``.txt`` file, or (given the
+    ``frame_ids``) none that names a frame, e.g. ``OUT/log.txt`` beside ``OUT/data/``.
+    """
+    result_dir = _folder(Path(result_dir), "result folder")
     data = result_dir / "data"
-    if data.is_dir() and not any(result_dir.glob("*.txt")):
+    if not data.is_dir():
+        return result_dir
+    own = _txt_names(result_dir)
+    if not own:
         return data
+    if frame_ids is not None:
+        wanted = {f"{fid}.txt" for fid in frame_ids}
+        if not own & wanted and _txt_names(data) & wanted:
+            return data
     return result_dir
 
 
@@ -91,13 +119,16 @@ def _label_path(gt_dir: Path, frame_id: str) -> Path:
 
 def _read_label(gt_dir: Path, frame_id: str) -> tuple[Path, str]:
     path = gt_dir / f"{frame_id}.txt"
-    try:
-        return path, read_text(path)
-    except FileNotFoundError:
+    if not path.exists() and not path.is_symlink():
         path = _label_path(gt_dir, frame_id)
-        if not path.is_file():
-            raise KittiFormatError(f"{path}: label file of frame {frame_id!r} not found") from None
-        return path, read_text(path)
+        if not path.exists() and not path.is_symlink():
+            raise KittiFormatError(f"{path}: label file of frame {frame_id!r} not found")
+    return path, read_text(path)
+
+
+def _candidate_names(frame_ids: Sequence[str]) -> list[str]:
+    """Stems a frame id may have on disk: as given and, for digits, zero-padded to 6."""
+    return list(frame_ids) + [f"{int(f):06d}" for f in frame_ids if f.isdigit()]
 
 
 def _objects(
@@ -122,15 +153,14 @@ def load_kitti_dirs(
     """Read ground truth and results of all frames (or those of ``split``).
 
     ``on_frame(i, n)`` is called after each frame is read (for progress bars). Raises
-    :class:`KittiFormatError` for a missing label file or a malformed line. Warns with
-    :class:`NoResultsWarning` if the result folder holds no ``.txt`` file at all.
+    :class:`KittiFormatError` for a missing label file, a malformed line or a frame listed
+    twice. Warns with :class:`NoResultsWarning` if no frame has a result file (the folder
+    holds no ``.txt`` file, or none that names a ground-truth frame).
     """
-    gt_dir = Path(gt_dir)
+    gt_dir = _folder(Path(gt_dir), "ground-truth label folder")
     frame_ids = read_split(split) if split is not None else list_frame_ids(gt_dir)
-    if not gt_dir.is_dir():
-        raise KittiFormatError(f"{gt_dir}: ground-truth label folder not found")
-    res_dir = resolve_result_dir(result_dir)
-    result_files = {name for name in os.listdir(res_dir) if name.endswith(".txt")}
+    res_dir = resolve_result_dir(result_dir, _candidate_names(frame_ids))
+    result_files = _txt_names(res_dir)
     messages = []
     if not result_files:
         message = (
@@ -142,9 +172,16 @@ def load_kitti_dirs(
     n = len(frame_ids)
     stems, gt_paths, gt_texts = [], [], []
     dt_stems, dt_paths, dt_texts = [], [], []
+    seen: dict[str, str] = {}
     for i, frame_id in enumerate(frame_ids):
         label_path, text = _read_label(gt_dir, frame_id)
         stem = label_path.stem
+        if stem in seen:
+            raise KittiFormatError(
+                f"{split}: frames {seen[stem]!r} and {frame_id!r} are the same label file "
+                f"{label_path}; it would count twice"
+            )
+        seen[stem] = frame_id
         stems.append(stem)
         gt_paths.append(str(label_path))
         gt_texts.append(text)
@@ -164,4 +201,13 @@ def load_kitti_dirs(
             f"{len(missing)} of {n} frames have no result file in {res_dir} "
             "and count as frames without detections"
         )
+    elif missing and result_files:
+        example = ", ".join(repr(name) for name in sorted(result_files)[:3])
+        message = (
+            f"{res_dir}: none of the {n} frames has a result file: its {len(result_files)} "
+            f".txt file(s) ({example}{', ...' if len(result_files) > 3 else ''}) name no "
+            f"ground-truth frame (frames look like {stems[0]!r}); every AP is 0"
+        )
+        warnings.warn(message, NoResultsWarning, stacklevel=2)
+        messages.append(message)
     return LoadedFrames(frame_ids=stems, gt=gt, dt=dt, missing_results=missing, messages=messages)

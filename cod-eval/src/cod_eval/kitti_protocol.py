@@ -28,16 +28,17 @@ import numpy as np
 
 from cod_eval.kitti_classes import (
     DEFAULT_CLASSES,
+    DIFFICULTIES,
     MAX_OCCLUSION,
     MAX_TRUNCATION,
     METRICS,
     MIN_HEIGHT,
     NEIGHBOUR_CLASSES,
     min_overlap,
-    normalize_class,
+    normalize_classes,
 )
-from cod_eval.kitti_format import KittiObjects
 from cod_eval.kitti_matching import Candidates, first_pass_scores, second_pass_counts
+from cod_eval.kitti_objects import KittiObjects
 from cod_eval.kitti_overlaps import PairOverlaps, dontcare_overlaps, pair_overlaps
 from cod_eval.object_table import ObjectTable
 from cod_eval.results import N_SAMPLE_PTS, KittiResult, MetricAP, PRCurve
@@ -193,6 +194,29 @@ def _check_frames(gt: Sequence[KittiObjects], dt: Sequence[KittiObjects]) -> Non
             raise ValueError(f"result frame {d.frame_id!r} has no scores (16th column)")
 
 
+def _few_gt_notes(ap: dict[str, dict[str, MetricAP]]) -> list[str]:
+    """One note per class with a difficulty holding fewer ground-truth objects than the
+    41 recall steps need (below that even perfect detections score under 100 AP)."""
+    notes = []
+    for cls, per_metric in ap.items():
+        curves = next((m.curves for m in per_metric.values() if m.curves is not None), None)
+        if curves is None:
+            continue
+        counts = [c.n_gt for c in curves]
+        if not any(counts):
+            notes.append(f"{cls}: no ground-truth objects, so its AP is 0 (it still counts in mAP)")
+            continue
+        short = [(d, n) for d, n in zip(DIFFICULTIES, counts) if n < N_SAMPLE_PTS]
+        if short:
+            listed = ", ".join(f"{d} {n}" for d, n in short)
+            notes.append(
+                f"{cls}: few ground-truth objects ({listed}); AP samples {N_SAMPLE_PTS} recall "
+                f"steps, so with fewer than {N_SAMPLE_PTS} objects in a difficulty even perfect "
+                "detections score under 100 there"
+            )
+    return notes
+
+
 def evaluate_kitti_frames(
     gt: Sequence[KittiObjects],
     dt: Sequence[KittiObjects],
@@ -209,7 +233,7 @@ def evaluate_kitti_frames(
     bbox, bev, 3d, aos; ``overlaps`` "strict" (0.7/0.5/0.5 on every metric) or "loose".
     """
     _check_frames(gt, dt)
-    classes = tuple(normalize_class(c) for c in classes)
+    classes = normalize_classes(classes)
     unknown = [m for m in metrics if m not in METRICS]
     if unknown:
         raise ValueError(f"unknown metrics {unknown}; use {', '.join(METRICS)}")
@@ -263,5 +287,5 @@ def evaluate_kitti_frames(
         ap=ap,
         n_frames=len(gt),
         frames_without_results=frames_without_results,
-        messages=list(messages),
+        messages=list(messages) + _few_gt_notes(ap),
     )

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cod_eval.kitti_format import KittiObjects
+from cod_eval.kitti_objects import KittiObjects
 
 __all__ = ["ObjectTable", "within_frame_pairs"]
 

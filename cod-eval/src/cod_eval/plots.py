@@ -9,12 +9,12 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
-from cod_eval.atomic import atomic_write_bytes
+from cod_eval.atomic import write_bytes_atomic
 from cod_eval.kitti_classes import DIFFICULTIES
 from cod_eval.report import METRIC_TITLES
 from cod_eval.results import KittiResult
 
-__all__ = ["PlotUnavailableError", "write_pr_curves"]
+__all__ = ["PlotUnavailableError", "require_matplotlib", "write_pr_curves"]
 
 
 class PlotUnavailableError(RuntimeError):
@@ -32,6 +32,11 @@ def _pyplot():
             "precision-recall plots need matplotlib: pip install 'cod-eval[plot]'"
         ) from err
     return plt
+
+
+def require_matplotlib() -> None:
+    """Raise :class:`PlotUnavailableError` now (before any work) if matplotlib is missing."""
+    _pyplot()
 
 
 def write_pr_curves(result: KittiResult, out_dir: str | Path) -> list[Path]:
@@ -65,6 +70,6 @@ def write_pr_curves(result: KittiResult, out_dir: str | Path) -> list[Path]:
             fig.savefig(buf, format="png")
             plt.close(fig)
             written.append(
-                atomic_write_bytes(out_dir / f"{cls.lower()}_{metric}.png", buf.getvalue())
+                write_bytes_atomic(out_dir / f"{cls.lower()}_{metric}.png", buf.getvalue())
             )
     return written

@@ -12,7 +12,7 @@ from typing import Any
 
 from rich.table import Table
 
-from cod_eval.atomic import atomic_write_text
+from cod_eval.atomic import write_text_atomic
 from cod_eval.results import CPResult, KittiResult
 
 __all__ = [
@@ -142,7 +142,7 @@ def cp_markdown(result: CPResult) -> str:
 def write_json(path: str | Path, result: KittiResult | CPResult | dict[str, Any]) -> Path:
     """Write ``result.to_dict()`` (or a dict) as indented JSON, atomically."""
     data = result if isinstance(result, dict) else result.to_dict()
-    return atomic_write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
+    return write_text_atomic(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
 
 
 def write_markdown(
@@ -154,4 +154,4 @@ def write_markdown(
         if isinstance(result, KittiResult)
         else cp_markdown(result)
     )
-    return atomic_write_text(path, text)
+    return write_text_atomic(path, text)

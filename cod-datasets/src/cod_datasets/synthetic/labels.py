@@ -28,6 +28,8 @@ from cod_datasets.synthetic.camera import CameraRender
 from cod_datasets.synthetic.lidar import LidarScan
 from cod_datasets.synthetic.rigs import SensorRig
 from cod_datasets.synthetic.scene import Scene
+from cod_eval.kitti_objects import KittiObjects
+from cod_eval.kitti_writer import format_kitti_lines
 
 
 @dataclass(kw_only=True)
@@ -163,18 +165,29 @@ def make_labels(
 
 
 def kitti_label_text(labels: FrameLabels) -> str:
-    """The KITTI ``label_2`` file: 15 columns per object, then the DontCare lines."""
-    lines = []
-    for o in labels.objects:
-        h, w_, l = o.dimensions
-        x, y, z = o.location
-        lines.append(
-            f"{o.name} {o.truncation:.2f} {o.occlusion:d} {o.alpha:.2f} "
-            f"{o.bbox[0]:.2f} {o.bbox[1]:.2f} {o.bbox[2]:.2f} {o.bbox[3]:.2f} "
-            f"{h:.2f} {w_:.2f} {l:.2f} {x:.2f} {y:.2f} {z:.2f} {o.rotation_y:.2f}"
-        )
-    for b in labels.dontcare:
-        lines.append(
-            f"DontCare -1 -1 -10 {b[0]:.2f} {b[1]:.2f} {b[2]:.2f} {b[3]:.2f} -1 -1 -1 -1000 -1000 -1000 -10"
-        )
-    return "\n".join(lines) + ("\n" if lines else "")
+    """The KITTI ``label_2`` file: 15 columns per object, then the DontCare lines.
+
+    Written by cod-eval's KITTI writer (:func:`cod_eval.kitti_writer.format_kitti_lines`, two
+    decimals), so the file reads back through the same parser as every other label file.
+    """
+    objects, dontcare = labels.objects, np.asarray(labels.dontcare, np.float64).reshape(-1, 4)
+    n, d = len(objects), len(dontcare)
+
+    def column(values: list, width: int, fill: float) -> np.ndarray:
+        rows = np.asarray(values, np.float64).reshape(n, width)
+        return np.concatenate([rows, np.full((d, width), fill)])
+
+    kitti = KittiObjects(
+        frame_id="",
+        names=[o.name for o in objects] + ["DontCare"] * d,
+        truncation=column([o.truncation for o in objects], 1, -1.0)[:, 0],
+        occlusion=np.concatenate([[o.occlusion for o in objects], np.full(d, -1)]).astype(int),
+        alpha=column([o.alpha for o in objects], 1, -10.0)[:, 0],
+        bbox=np.concatenate(
+            [np.asarray([o.bbox for o in objects], np.float64).reshape(n, 4), dontcare]
+        ),
+        dimensions=column([o.dimensions for o in objects], 3, -1.0),
+        location=column([o.location for o in objects], 3, -1000.0),
+        rotation_y=column([o.rotation_y for o in objects], 1, -10.0)[:, 0],
+    )
+    return format_kitti_lines(kitti)
