@@ -15,7 +15,9 @@ from rich.console import Console
 from rich.table import Table
 
 from cod_core.cli.bench import make_bench_group
+from cod_core.cli.predict import predict_command
 from cod_core.cli.run import run
+from cod_core.cli.train import train_command
 from cod_core.plugins import list_datasets, list_detectors, registry
 from cod_core.plugins.manager import BUILTIN_DISTRIBUTIONS
 
@@ -134,7 +136,8 @@ def build_cli() -> PluginCommandGroup:
     def cod() -> None:
         """COD — consistency object detection: one forward pass, one id per object in LiDAR and image."""
 
-    for command in (plugins_command, detectors_command, datasets_command, run):
+    for command in (plugins_command, detectors_command, datasets_command, run, train_command,
+                    predict_command):  # fmt: skip
         cod.add_command(command)
     cod.add_command(make_bench_group())
     return cod
