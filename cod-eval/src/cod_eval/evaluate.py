@@ -101,7 +101,7 @@ class _FrameCollector(ABC):
         states = [None] * world_size
         torch.distributed.all_gather_object(states, evaluator.state())
         if rank == 0:
-            evaluator.merge(states)  # own state included: its frames are not added twice
+            evaluator.merge(states)  # own state included: a frame id is kept once
             result = evaluator.evaluate()
     """
 
@@ -137,14 +137,16 @@ class _FrameCollector(ABC):
         )
 
     def merge(self, states: Iterable[EvaluatorState]) -> None:
-        """Add the frames of ``states`` (e.g. every rank's :meth:`state`), then order all
-        frames by ``frame_id``.
+        """Join the frames of ``states`` (e.g. every rank's :meth:`state`) with those held,
+        keep one frame per ``frame_id`` and order the frames by ``frame_id``.
 
-        A frame id already held is not added again: a distributed sampler pads the last
-        batch with repeated frames, and the own state may be among ``states``. A state of
+        Repeats are dropped (the first one is kept): a distributed sampler pads the last
+        round with repeated frames, and the own state may be among ``states``. A state of
         another evaluator class or with other settings is a ValueError.
         """
-        held = {g.frame_id for g in self._gt}
+        pairs: dict[str, tuple[KittiObjects, KittiObjects]] = {}
+        for g, d in zip(self._gt, self._dt):
+            pairs.setdefault(g.frame_id, (g, d))
         for state in states:
             if state.evaluator != type(self).__name__ or state.settings != self._settings():
                 raise ValueError(
@@ -152,13 +154,10 @@ class _FrameCollector(ABC):
                     f"into a {type(self).__name__} {dict(self._settings())}"
                 )
             for g, d in zip(state.gt, state.dt):
-                if g.frame_id not in held:
-                    held.add(g.frame_id)
-                    self._gt.append(g)
-                    self._dt.append(d)
-        order = sorted(range(len(self._gt)), key=lambda i: self._gt[i].frame_id)
-        self._gt = [self._gt[i] for i in order]
-        self._dt = [self._dt[i] for i in order]
+                pairs.setdefault(g.frame_id, (g, d))
+        ordered = [pairs[frame_id] for frame_id in sorted(pairs)]
+        self._gt = [g for g, _ in ordered]
+        self._dt = [d for _, d in ordered]
 
 
 class KittiEvaluator(_FrameCollector):
