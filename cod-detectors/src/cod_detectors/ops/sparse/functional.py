@@ -8,6 +8,12 @@ The convolution is a ``torch.autograd.Function`` with a hand-written backward (t
 gather → matmul → scatter-add with the roles of the rows swapped), so that backward keeps one
 gradient buffer per tensor instead of one per kernel offset. It is differentiable once
 (no double backward), which is what training needs.
+
+Under ``torch.autocast`` the convolution runs in the autocast dtype (bfloat16 / float16): the
+matmuls take and give that dtype, the scatter-add sums and the weight gradient are accumulated
+in float32, and the output has the autocast dtype, as an autocast ``mm`` would; gradients come
+back in the dtypes of the features and the weight. Outside autocast it runs in the features'
+dtype exactly as before.
 """
 
 from __future__ import annotations
@@ -33,51 +39,76 @@ def _identity(kernel_map: KernelMap, inverse: bool) -> int | None:
     return None if inverse else kernel_map.identity_offset
 
 
+#: dtypes whose sums are accumulated in float32
+_LOW_PRECISION = (torch.float16, torch.bfloat16)
+
+
+def _accumulator(dtype: torch.dtype) -> torch.dtype:
+    return torch.float32 if dtype in _LOW_PRECISION else dtype
+
+
 class _SparseConvFunction(torch.autograd.Function):
+    """Gather → matmul → scatter-add in ``compute`` dtype, sums in float32 for 16-bit dtypes.
+
+    Autocast is switched off inside: the inputs are cast explicitly, so forward and backward
+    see the same dtypes whether or not the caller runs under ``torch.autocast``.
+    """
+
     @staticmethod
-    def forward(ctx, features, weight, kernel_map: KernelMap, inverse: bool):
-        mats = offset_matrices(weight)
-        num_out = kernel_map.num_in if inverse else kernel_map.num_out
-        centre = _identity(kernel_map, inverse)
-        if centre is not None:
-            out = torch.mm(features, mats[centre])
-        else:
-            out = features.new_zeros((num_out, weight.shape[0]))
-        for k, in_rows, out_rows in _pairs(kernel_map, inverse):
-            out.index_add_(0, out_rows, torch.mm(features.index_select(0, in_rows), mats[k]))
+    def forward(ctx, features, weight, kernel_map: KernelMap, inverse: bool, compute):
+        with torch.autocast(features.device.type, enabled=False):
+            acc = _accumulator(compute)
+            x = features.to(compute)
+            mats = offset_matrices(weight).to(compute)
+            num_out = kernel_map.num_in if inverse else kernel_map.num_out
+            centre = _identity(kernel_map, inverse)
+            if centre is not None:
+                out = torch.mm(x, mats[centre]).to(acc)
+            else:
+                out = features.new_zeros((num_out, weight.shape[0]), dtype=acc)
+            for k, in_rows, out_rows in _pairs(kernel_map, inverse):
+                out.index_add_(0, out_rows, torch.mm(x.index_select(0, in_rows), mats[k]).to(acc))
         ctx.save_for_backward(features, weight)
         ctx.kernel_map = kernel_map
         ctx.inverse = inverse
-        return out
+        ctx.compute = compute
+        return out.to(compute)
 
     @staticmethod
     @once_differentiable
     def backward(ctx, grad_out):
         features, weight = ctx.saved_tensors
-        kernel_map, inverse = ctx.kernel_map, ctx.inverse
+        kernel_map, inverse, compute = ctx.kernel_map, ctx.inverse, ctx.compute
         need_features, need_weight = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
-        grad_out = grad_out.contiguous()
-        mats = offset_matrices(weight)
-        grad_mats = torch.zeros_like(mats) if need_weight else None
-        grad_features = None
-        centre = _identity(kernel_map, inverse)
-        if need_features:
-            if centre is not None:
-                grad_features = torch.mm(grad_out, mats[centre].t())
-            else:
-                grad_features = torch.zeros_like(features)
-        if need_weight and centre is not None:
-            grad_mats[centre] = torch.mm(features.t(), grad_out)
-        for k, in_rows, out_rows in _pairs(kernel_map, inverse):
-            g = grad_out.index_select(0, out_rows)
+        acc = _accumulator(compute)
+        with torch.autocast(grad_out.device.type, enabled=False):
+            grad_out = grad_out.contiguous().to(compute)
+            x = features.to(compute)
+            mats = offset_matrices(weight).to(compute)
+            grad_mats = (
+                torch.zeros(mats.shape, dtype=acc, device=mats.device) if need_weight else None
+            )
+            grad_features = None
+            centre = _identity(kernel_map, inverse)
             if need_features:
-                grad_features.index_add_(0, in_rows, torch.mm(g, mats[k].t()))
-            if need_weight:
-                grad_mats[k] = torch.mm(features.index_select(0, in_rows).t(), g)
+                if centre is not None:
+                    grad_features = torch.mm(grad_out, mats[centre].t()).to(acc)
+                else:
+                    grad_features = torch.zeros(features.shape, dtype=acc, device=features.device)
+            if need_weight and centre is not None:
+                grad_mats[centre] = torch.mm(x.t(), grad_out)
+            for k, in_rows, out_rows in _pairs(kernel_map, inverse):
+                g = grad_out.index_select(0, out_rows)
+                if need_features:
+                    grad_features.index_add_(0, in_rows, torch.mm(g, mats[k].t()).to(acc))
+                if need_weight:
+                    grad_mats[k] = torch.mm(x.index_select(0, in_rows).t(), g)
         grad_weight = None
         if need_weight:
-            grad_weight = grad_mats.permute(2, 0, 1).reshape(weight.shape)
-        return grad_features, grad_weight, None, None
+            grad_weight = grad_mats.permute(2, 0, 1).reshape(weight.shape).to(weight.dtype)
+        if grad_features is not None:
+            grad_features = grad_features.to(features.dtype)
+        return grad_features, grad_weight, None, None, None
 
 
 def conv_features(
@@ -101,9 +132,14 @@ def conv_features(
 
     Returns:
         ``(N_out, C_out)`` features, rows of ``kernel_map.out_indices`` (``.indices`` when
-        ``inverse``).
+        ``inverse``), in the autocast dtype when autocast is on, else the features' dtype.
     """
-    out = _SparseConvFunction.apply(features.contiguous(), weight, kernel_map, inverse)
+    device_type = features.device.type
+    if torch.is_autocast_enabled(device_type):
+        compute = torch.get_autocast_dtype(device_type)
+    else:
+        compute = features.dtype
+    out = _SparseConvFunction.apply(features.contiguous(), weight, kernel_map, inverse, compute)
     if bias is not None:
-        out = out + bias
+        out = out + bias.to(out.dtype)
     return out
