@@ -1,21 +1,176 @@
-"""``cod run``: the whole benchmark on the built-in synthetic data."""
+"""``cod run``: the consistency benchmark end to end — data, training, prediction, evaluation, report."""
 
 from __future__ import annotations
 
+import json
 import sys
+from pathlib import Path
 
 import click
 
 
-@click.command("run", context_settings={"ignore_unknown_options": True, "allow_extra_args": True})
-@click.option("--detector", default="pillarnet", show_default=True, help="Registered 3D detector.")
-@click.pass_context
-def run(ctx: click.Context, detector: str) -> None:
-    """Train and evaluate COD and its baselines end to end (arrives with the fusion and training engine)."""
-    click.echo(
-        "cod run is not available yet: it needs the LiDAR-query fusion and the training engine, "
-        "which are the next pieces of work. What works today: `cod data synth`, `cod data show`, "
-        "`cod detectors`, `cod-eval kitti|cp`, `cod bench`.",
-        err=True,
-    )
-    sys.exit(2)
+def default_out(detector: str, *, dataset: str, preset: str, quick: bool) -> Path:
+    """``runs/<detector>``, with ``-<dataset>``, ``-<preset>`` and ``-quick`` where not the default."""
+    name = detector
+    if dataset != "kitti":
+        name += f"-{dataset}"
+    if preset != "tiny":
+        name += f"-{preset}"
+    if quick:
+        name += "-quick"
+    return Path("runs") / name
+
+
+def _print_paths(outputs: dict, console) -> None:
+    console.print(f"report:  {outputs['report_md']}")
+    console.print(f"json:    {outputs['report_json']}")
+    plots = outputs.get("precision-recall plots") or []
+    if plots:
+        console.print(f"plots:   {Path(plots[0]).parent} ({len(plots)} files)")
+    gallery = outputs.get("gallery") or []
+    if gallery:
+        console.print(f"gallery: {Path(gallery[0]).parent} ({len(gallery)} frames)")
+
+
+def _run_one(settings, out: Path, resume: bool, console):
+    from cod_core.benchmark.claims import Verdict
+    from cod_core.benchmark.plan import make_plan
+    from cod_core.benchmark.report import print_results
+    from cod_core.benchmark.stages import BenchmarkRun
+    from cod_core.benchmark.tables import TableData
+
+    plan = make_plan(settings)
+    run = BenchmarkRun(plan=plan, root=out, resume=resume)
+    outputs = run.run()
+    # printed from report.json, so a second call over a finished run shows the same tables
+    report = json.loads(Path(outputs["report_json"]).read_text(encoding="utf-8"))
+    tables = [TableData.from_dict(key, t) for key, t in report["tables"].items()]
+    verdicts = [Verdict.from_dict(c) for c in report["claims"]]
+    print_results(console, plan, tables, verdicts)
+    return run, outputs
+
+
+@click.command("run")
+@click.option(
+    "--detector",
+    default="pillarnet",
+    show_default=True,
+    help="a registered 3D detector (`cod detectors`), or `all` for the four built-in ones",
+)
+@click.option(
+    "--dataset", type=click.Choice(["kitti", "dair-v2x-i"]), default="kitti", show_default=True
+)
+@click.option(
+    "--data-root",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="a real dataset root; default: synthetic data generated once into $COD_CACHE (~/.cache/cod)",
+)
+@click.option("--preset", type=click.Choice(["tiny", "kitti"]), default="tiny", show_default=True)
+@click.option(
+    "--epochs",
+    type=click.IntRange(min=1),
+    default=None,
+    help="epochs per model (default: the preset's step budget)",
+)
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="run directory (default runs/<detector>)",
+)
+@click.option(
+    "--resume", is_flag=True, help="continue an interrupted training from its last checkpoint"
+)
+@click.option(
+    "--ablation", is_flag=True, help="also train COD without calibration-noise augmentation"
+)
+@click.option(
+    "--devices", type=click.IntRange(min=1), default=1, show_default=True, help="GPUs per training"
+)
+@click.option(
+    "--quick", is_flag=True, help="a smoke look (~3 min): a few frames and steps, not the benchmark"
+)
+@click.option(
+    "--shared-image-head",
+    is_flag=True,
+    help="matching pairs with COD's own top-k image branch instead of a separate RT-DETR",
+)
+@click.option("--seed", type=int, default=0, show_default=True, help="training and noise seed")
+def run(
+    detector: str,
+    dataset: str,
+    data_root: Path | None,
+    preset: str,
+    epochs: int | None,
+    out: Path | None,
+    resume: bool,
+    ablation: bool,
+    devices: int,
+    quick: bool,
+    shared_image_head: bool,
+    seed: int,
+) -> None:
+    """Train COD and its baselines, predict the validation split under calibration noise,
+    evaluate, and write the paper's tables, claims, plots and a gallery into the run directory.
+
+    Stages (data, train, predict, evaluate, report) are resumable: run the same command again
+    to continue after an interruption; finished stages are skipped.
+    """
+    from rich.console import Console
+
+    from cod_core.benchmark.plan import BUILTIN_DETECTORS, RunSettings
+    from cod_core.benchmark.processes import JobFailedError
+    from cod_core.errors import CodInputError, UnknownPluginError
+    from cod_core.plugins import get_detector
+
+    # the accuracy tables are 13 columns wide: do not squeeze them into 80 columns when piped
+    console = Console() if sys.stdout.isatty() else Console(width=150)
+    detectors = list(BUILTIN_DETECTORS) if detector == "all" else [detector]
+    try:
+        for name in detectors:
+            get_detector(name)
+    except UnknownPluginError as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(1)
+    base_out = out or default_out(detector, dataset=dataset, preset=preset, quick=quick)
+    per_detector = {}
+    try:
+        for name in detectors:
+            settings = RunSettings(
+                detector=name,
+                dataset=dataset,
+                data_root=data_root,
+                preset=preset,
+                epochs=epochs,
+                ablation=ablation,
+                devices=devices,
+                quick=quick,
+                shared_image_head=shared_image_head,
+                seed=seed,
+            )
+            run_out = base_out / name if detector == "all" else base_out
+            run_dir, outputs = _run_one(settings, run_out, resume, console)
+            per_detector[name] = (run_dir, outputs)
+        if detector == "all":
+            from cod_core.benchmark.combined import write_combined_report
+
+            table, paths = write_combined_report(
+                base_out, {n: r for n, (r, _o) in per_detector.items()}
+            )
+            console.print(table.to_rich())
+            console.print(f"combined: {paths[0]}")
+    except (CodInputError, JobFailedError) as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(1)
+    except KeyboardInterrupt:
+        click.echo(
+            f"\ninterrupted: finished stages are kept in {base_out}; run the same command again to "
+            "continue (add --resume to continue an interrupted training)",
+            err=True,
+        )
+        sys.exit(130)
+    for name, (_run, outputs) in per_detector.items():
+        if len(per_detector) > 1:
+            console.print(f"[bold]{name}[/bold]")
+        _print_paths(outputs, console)

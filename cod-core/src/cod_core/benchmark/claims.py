@@ -1,0 +1,153 @@
+"""The claims the benchmark tests and the floors of the default run, each judged PASS or FAIL.
+
+Every verdict is computed from the measured numbers of the held-out validation split; nothing
+here is tuned. All AP numbers are R40 in percent; Bbox AP uses IoU 0.7 for Car, the 3D AP of the
+floors and of the joint-training claim IoU 0.5 (KITTI's loose Car overlap).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from cod_core.benchmark.plan import CLASS_NAMES, RunPlan
+from cod_core.benchmark.scoring import ap_value, cp_value
+
+
+@dataclass(frozen=True, kw_only=True)
+class Verdict:
+    """One claim or floor: what it says, the rule, the measured numbers and PASS/FAIL."""
+
+    key: str
+    kind: str  # claim | floor
+    statement: str
+    numbers: str
+    passed: bool
+
+    @property
+    def label(self) -> str:
+        return "PASS" if self.passed else "FAIL"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "verdict": self.label}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Verdict:
+        """The inverse of :meth:`to_dict`."""
+        return cls(
+            key=data["key"],
+            kind=data["kind"],
+            statement=data["statement"],
+            numbers=data["numbers"],
+            passed=bool(data["passed"]),
+        )
+
+
+def _bbox_car(scores: Mapping[str, Any]) -> float:
+    return ap_value(scores, "Car", "bbox") or 0.0
+
+
+def _ap3d_car(scores: Mapping[str, Any]) -> float:
+    return ap_value(scores, "Car", "3d", overlaps="loose") or 0.0
+
+
+def kitti_verdicts(scores: Mapping[str, Mapping[str, Any]]) -> list[Verdict]:
+    """The four claims and two floors of the synthetic KITTI-format benchmark."""
+    out = []
+    cod_noisy, proj_noisy = _bbox_car(scores["cod-paper"]), _bbox_car(scores["projection-paper"])
+    out.append(
+        Verdict(
+            key="noisy_bbox_ratio",
+            kind="claim",
+            statement="under paper noise, COD's Bbox AP (Car, moderate, IoU 0.7) >= 1.5x projection's",
+            numbers=f"COD {cod_noisy:.1f} vs projection {proj_noisy:.1f} "
+            f"(x{cod_noisy / proj_noisy:.2f})"
+            if proj_noisy > 0
+            else f"COD {cod_noisy:.1f} vs projection {proj_noisy:.1f}",
+            passed=cod_noisy >= 1.5 * proj_noisy and cod_noisy > 0,
+        )
+    )
+    cp_cod = {c: cp_value(scores["cod-paper"], c) for c in CLASS_NAMES}
+    cp_match = {c: cp_value(scores["matching-paper"], c) for c in CLASS_NAMES}
+    out.append(
+        Verdict(
+            key="noisy_cp",
+            kind="claim",
+            statement="under paper noise, COD's CP >= matching's CP for each class",
+            numbers=", ".join(f"{c} {cp_cod[c]:.1f} vs {cp_match[c]:.1f}" for c in CLASS_NAMES),
+            passed=all(cp_cod[c] >= cp_match[c] for c in CLASS_NAMES),
+        )
+    )
+    cod_clean, proj_clean = _bbox_car(scores["cod-none"]), _bbox_car(scores["projection-none"])
+    out.append(
+        Verdict(
+            key="clean_bbox_gap",
+            kind="claim",
+            statement="noise-free, COD's Bbox AP (Car, moderate, IoU 0.7) within 10 points of projection's",
+            numbers=f"COD {cod_clean:.1f} vs projection {proj_clean:.1f} ({cod_clean - proj_clean:+.1f})",
+            passed=cod_clean >= proj_clean - 10.0,
+        )
+    )
+    cod3d, alone3d = _ap3d_car(scores["cod-none"]), _ap3d_car(scores["projection-none"])
+    out.append(
+        Verdict(
+            key="joint_3d_gap",
+            kind="claim",
+            statement="COD's 3D AP (Car, moderate, IoU 0.5) within 3 points of the detector trained alone",
+            numbers=f"COD {cod3d:.1f} vs alone {alone3d:.1f} ({cod3d - alone3d:+.1f})",
+            passed=cod3d >= alone3d - 3.0,
+        )
+    )
+    out.append(
+        Verdict(
+            key="floor_bbox",
+            kind="floor",
+            statement="COD's noise-free Bbox AP (Car, moderate, IoU 0.7) >= 60",
+            numbers=f"{cod_clean:.1f}",
+            passed=cod_clean >= 60.0,
+        )
+    )
+    out.append(
+        Verdict(
+            key="floor_3d",
+            kind="floor",
+            statement="COD's 3D AP (Car, moderate, IoU 0.5) >= 70",
+            numbers=f"{cod3d:.1f}",
+            passed=cod3d >= 70.0,
+        )
+    )
+    return out
+
+
+def dair_verdicts(scores: Mapping[str, Mapping[str, Any]]) -> list[Verdict]:
+    """Synthetic DAIR-V2X-I: the written calibration carries a fixed extrinsic error, so the
+    projection baseline collapses while COD, which regresses 2D boxes from the image, does not.
+    "Collapses while COD's does not" is judged as: COD's Bbox AP >= 2x projection's."""
+    cod, proj = _bbox_car(scores["cod-none"]), _bbox_car(scores["projection-none"])
+    cp_cod = {c: cp_value(scores["cod-none"], c) for c in CLASS_NAMES}
+    cp_match = {c: cp_value(scores["matching-none"], c) for c in CLASS_NAMES}
+    return [
+        Verdict(
+            key="dair_projection_collapse",
+            kind="claim",
+            statement="on DAIR-V2X-I (calibration with a fixed error), COD's Bbox AP "
+            "(Car, moderate, IoU 0.7) >= 2x projection's",
+            numbers=f"COD {cod:.1f} vs projection {proj:.1f}",
+            passed=cod >= 2.0 * proj and cod > 0,
+        ),
+        Verdict(
+            key="dair_cp",
+            kind="claim",
+            statement="on DAIR-V2X-I, COD's CP >= matching's CP for each class",
+            numbers=", ".join(f"{c} {cp_cod[c]:.1f} vs {cp_match[c]:.1f}" for c in CLASS_NAMES),
+            passed=all(cp_cod[c] >= cp_match[c] for c in CLASS_NAMES),
+        ),
+    ]
+
+
+def run_verdicts(plan: RunPlan, scores: Mapping[str, Mapping[str, Any]]) -> list[Verdict]:
+    """The verdicts that apply to the run's dataset."""
+    if plan.settings.dataset == "dair-v2x-i":
+        return dair_verdicts(scores)
+    return kitti_verdicts(scores)

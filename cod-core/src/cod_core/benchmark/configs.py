@@ -1,0 +1,56 @@
+"""The engine configs of the models ``cod run`` trains (built on the engine's ``tiny``/``kitti`` bases)."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from cod_core.benchmark.plan import CLASS_NAMES, KITTI_DEFAULT_EPOCHS, RunPlan, Training
+
+
+def _toml_value(value: Any) -> str:
+    """A TOML literal (JSON's spelling of strings, numbers, booleans and arrays is TOML's)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return json.dumps(value)
+
+
+def training_overrides(*, plan: RunPlan, training: Training, data: dict[str, Any]) -> list[str]:
+    """``section.key=value`` overrides of one training."""
+    s = plan.settings
+    values: dict[str, Any] = {
+        "seed": s.seed,
+        "model.kind": training.kind,
+        "model.detector": s.detector,
+        "model.preset": s.preset,
+        "model.class_names": list(CLASS_NAMES),
+        "data.dataset": data["dataset"],
+        "data.root": data["root"],
+        "data.train_split": "train",
+        # the engine's end-of-training check runs on a few TRAINING frames: the validation split
+        # is the benchmark's test split, never seen before the predict stage (no model selection)
+        "data.val_split": "train",
+        "eval.max_frames": 8,
+        "data.calibration_noise": training.calibration_noise,
+        "optimization.batch_size": plan.budget.batch_size,
+        "eval.every_epochs": 0,
+        "runtime.devices": s.devices,
+    }
+    if s.preset == "kitti" and not s.quick:
+        values["optimization.epochs"] = s.epochs or KITTI_DEFAULT_EPOCHS
+        values["optimization.max_steps"] = 0
+    else:
+        values["optimization.max_steps"] = training.steps
+        values["runtime.threads"] = 1
+        values["runtime.num_workers"] = 0
+    return [f"{key}={_toml_value(v)}" for key, v in values.items()]
+
+
+def training_config(*, plan: RunPlan, training: Training, data: dict[str, Any]) -> dict[str, Any]:
+    """The resolved engine config of one training."""
+    from cod_core.engine import load_run_config
+
+    base = "kitti" if plan.settings.preset == "kitti" else "tiny"
+    return load_run_config(
+        base, overrides=training_overrides(plan=plan, training=training, data=data)
+    )

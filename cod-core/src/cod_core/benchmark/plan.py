@@ -1,0 +1,264 @@
+"""What one ``cod run`` does: its settings, the data it uses, the models it trains and the
+predictions it makes — decided once, from the command line, before any stage runs.
+
+Budgets are in frames and optimizer steps, never in wall-clock seconds, so the same command
+gives the same numbers on a busy and on an idle machine.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+#: The calibration-noise settings every method is predicted under (names the engine resolves).
+NOISE_SETTINGS: tuple[str, ...] = ("none", "paper", "rot", "trans")
+NOISE_TITLES: dict[str, str] = {
+    "none": "noise-free",
+    "paper": "paper noise (rotation + translation)",
+    "rot": "rotation only",
+    "trans": "translation only",
+}
+CLASS_NAMES: tuple[str, ...] = ("Car", "Pedestrian", "Cyclist")
+BUILTIN_DETECTORS: tuple[str, ...] = ("pointpillars", "second", "pillarnet", "centerpoint")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Budget:
+    """Frames and optimizer steps of a run (one entry per trained model kind)."""
+
+    train_frames: int
+    val_frames: int
+    cod_steps: int
+    image_steps: int
+    lidar_steps: int
+    batch_size: int
+    gallery_frames: int = 4
+
+    def scaled_to_epochs(self, epochs: int) -> Budget:
+        """The same budget with every model trained for ``epochs`` passes over the train split."""
+        steps = max(1, -(-epochs * self.train_frames // self.batch_size))
+        return Budget(
+            train_frames=self.train_frames,
+            val_frames=self.val_frames,
+            cod_steps=steps,
+            image_steps=steps,
+            lidar_steps=steps,
+            batch_size=self.batch_size,
+            gallery_frames=self.gallery_frames,
+        )
+
+
+#: Default budgets per preset (``quick`` is the smoke look; its numbers are not the benchmark).
+#: The tiny numbers were chosen by measurement on a synthetic set of another seed (see README).
+BUDGETS: dict[str, Budget] = {
+    "tiny": Budget(
+        train_frames=160,
+        val_frames=40,
+        cod_steps=700,
+        image_steps=700,
+        lidar_steps=500,
+        batch_size=2,
+    ),
+    "quick": Budget(
+        train_frames=24,
+        val_frames=8,
+        cod_steps=40,
+        image_steps=40,
+        lidar_steps=40,
+        batch_size=2,
+        gallery_frames=2,
+    ),
+    "kitti": Budget(
+        train_frames=3712, val_frames=3769, cod_steps=0, image_steps=0, lidar_steps=0, batch_size=8
+    ),
+}
+#: Epochs of the GPU path (``--preset kitti``) when ``--epochs`` is not given.
+KITTI_DEFAULT_EPOCHS = 80
+
+
+@dataclass(frozen=True, kw_only=True)
+class Training:
+    """One model to train: ``name`` is its folder under ``RUN/train``."""
+
+    name: str
+    kind: str  # cod | lidar | image
+    calibration_noise: str  # noise augmentation during training
+    steps: int
+    description: str
+
+
+@dataclass(frozen=True, kw_only=True)
+class Prediction:
+    """One prediction of the validation split: ``name`` is its folder under ``RUN/predict``."""
+
+    name: str
+    method: str  # cod | projection | matching
+    model: str  # the Training whose checkpoint predicts
+    image_model: str | None  # the Training of the separate 2D detector (matching)
+    noise: str
+    label: str  # the row name in the tables
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunSettings:
+    """The command line of one ``cod run`` (one detector)."""
+
+    detector: str
+    dataset: str = "kitti"
+    data_root: Path | None = None
+    preset: str = "tiny"
+    epochs: int | None = None
+    ablation: bool = False
+    devices: int = 1
+    quick: bool = False
+    shared_image_head: bool = False
+    seed: int = 0
+    data_seed: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["data_root"] = None if self.data_root is None else str(self.data_root)
+        return out
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunPlan:
+    """Settings, budget, trainings and predictions of one run."""
+
+    settings: RunSettings
+    budget: Budget
+    trainings: tuple[Training, ...]
+    predictions: tuple[Prediction, ...]
+    notes: tuple[str, ...] = field(default=())
+
+    def training(self, name: str) -> Training:
+        return next(t for t in self.trainings if t.name == name)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "settings": self.settings.to_dict(),
+            "budget": asdict(self.budget),
+            "trainings": [asdict(t) for t in self.trainings],
+            "predictions": [asdict(p) for p in self.predictions],
+            "notes": list(self.notes),
+        }
+
+
+def choose_budget(settings: RunSettings) -> Budget:
+    """The budget of ``settings``: the preset's (or ``quick``), scaled to ``--epochs`` if given."""
+    if settings.quick:
+        budget = BUDGETS["quick"]
+    else:
+        budget = BUDGETS.get(settings.preset, BUDGETS["tiny"])
+    epochs = settings.epochs
+    if epochs is None and settings.preset == "kitti" and not settings.quick:
+        epochs = KITTI_DEFAULT_EPOCHS
+    return budget if epochs is None else budget.scaled_to_epochs(epochs)
+
+
+def make_plan(settings: RunSettings) -> RunPlan:
+    """The trainings and predictions of one run."""
+    budget = choose_budget(settings)
+    trainings = [
+        Training(
+            name="cod",
+            kind="cod",
+            calibration_noise="paper",
+            steps=budget.cod_steps,
+            description=f"COD ({settings.detector} + RT-DETR image head), paper-noise augmentation",
+        ),
+        Training(
+            name="lidar",
+            kind="lidar",
+            calibration_noise="none",
+            steps=budget.lidar_steps,
+            description=f"{settings.detector} alone (the projection and matching baselines)",
+        ),
+    ]
+    if not settings.shared_image_head:
+        trainings.insert(
+            1,
+            Training(
+                name="image",
+                kind="image",
+                calibration_noise="none",
+                steps=budget.image_steps,
+                description="separate RT-DETR (the matching baseline's 2D detector)",
+            ),
+        )
+    if settings.ablation:
+        trainings.insert(
+            1,
+            Training(
+                name="cod_clean",
+                kind="cod",
+                calibration_noise="none",
+                steps=budget.cod_steps,
+                description="COD trained without calibration noise (ablation)",
+            ),
+        )
+    image_model = "cod" if settings.shared_image_head else "image"
+    predictions = []
+    for noise in NOISE_SETTINGS:
+        predictions.append(
+            Prediction(
+                name=f"projection-{noise}",
+                method="projection",
+                model="lidar",
+                image_model=None,
+                noise=noise,
+                label="projection",
+            )
+        )
+        predictions.append(
+            Prediction(
+                name=f"matching-{noise}",
+                method="matching",
+                model="lidar",
+                image_model=image_model,
+                noise=noise,
+                label="matching",
+            )
+        )
+        if settings.ablation:
+            predictions.append(
+                Prediction(
+                    name=f"cod_clean-{noise}",
+                    method="cod",
+                    model="cod_clean",
+                    image_model=None,
+                    noise=noise,
+                    label="COD (trained without noise)",
+                )
+            )
+        predictions.append(
+            Prediction(
+                name=f"cod-{noise}",
+                method="cod",
+                model="cod",
+                image_model=None,
+                noise=noise,
+                label="COD",
+            )
+        )
+    notes = []
+    if settings.quick:
+        notes.append(
+            "--quick: a smoke look with a few frames and steps; its numbers are NOT the benchmark."
+        )
+    notes.append(
+        "matching's 2D detector: "
+        + (
+            "the COD model's own top-k (image-only) branch (--shared-image-head)"
+            if settings.shared_image_head
+            else "a separate RT-DETR trained on the same frames"
+        )
+    )
+    return RunPlan(
+        settings=settings,
+        budget=budget,
+        trainings=tuple(trainings),
+        predictions=tuple(predictions),
+        notes=tuple(notes),
+    )

@@ -1,0 +1,111 @@
+"""Run jobs in child processes (``spawn``), at most ``parallel`` at a time, one thread each.
+
+Each job is a module-level function called in a fresh interpreter; its exception becomes a
+one-line message in ``<workdir>/<job>.error`` and a :class:`JobFailedError` in the parent. On Ctrl-C
+the parent stops every child it started (by its own process handles) and re-raises, so only the
+artefacts the jobs already finished (written atomically) stay behind.
+"""
+
+from __future__ import annotations
+
+import importlib
+import multiprocessing
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+class JobFailedError(RuntimeError):
+    """A child job raised; the message is its error line."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Job:
+    """``function`` is ``"package.module:name"``; it is called as ``function(**kwargs)``."""
+
+    name: str
+    function: str
+    kwargs: dict[str, Any] = field(default_factory=dict)
+
+
+def _child(function: str, kwargs: dict[str, Any], error_file: str, threads: int) -> None:
+    from cod_core.engine.threads import set_thread_pools
+
+    set_thread_pools(threads)
+    module, _, name = function.partition(":")
+    try:
+        getattr(importlib.import_module(module), name)(**kwargs)
+    except KeyboardInterrupt:
+        raise SystemExit(130) from None
+    except BaseException as exc:  # reported to the parent as one line
+        Path(error_file).write_text(
+            f"{type(exc).__name__}: {exc}\n\n{traceback.format_exc()}", encoding="utf-8"
+        )
+        raise SystemExit(1) from None
+
+
+def run_jobs(
+    jobs: Sequence[Job],
+    *,
+    workdir: Path,
+    parallel: int = 2,
+    threads: int = 1,
+    on_poll: Callable[[dict[str, str]], None] | None = None,
+    on_done: Callable[[Job], None] | None = None,
+    poll_seconds: float = 0.5,
+) -> None:
+    """Run ``jobs`` in order, ``parallel`` at a time; ``on_poll({name: state})`` twice a second,
+    ``on_done(job)`` in the parent as each job succeeds.
+
+    Raises:
+        JobFailedError: a job raised (the other running jobs are stopped first).
+    """
+    workdir.mkdir(parents=True, exist_ok=True)
+    context = multiprocessing.get_context("spawn")
+    pending = list(jobs)
+    running: dict[str, tuple[Job, Any]] = {}
+    state = {job.name: "waiting" for job in jobs}
+    try:
+        while pending or running:
+            while pending and len(running) < max(1, parallel):
+                job = pending.pop(0)
+                error_file = workdir / f"{job.name}.error"
+                error_file.unlink(missing_ok=True)
+                process = context.Process(
+                    target=_child,
+                    args=(job.function, job.kwargs, str(error_file), threads),
+                    name=f"cod-{job.name}",
+                )
+                process.start()
+                running[job.name] = (job, process)
+                state[job.name] = "running"
+            for name, (job, process) in list(running.items()):
+                if process.exitcode is None:
+                    continue
+                del running[name]
+                if process.exitcode != 0:
+                    error_file = workdir / f"{name}.error"
+                    detail = (
+                        error_file.read_text(encoding="utf-8").splitlines()[0]
+                        if error_file.is_file()
+                        else f"exited with status {process.exitcode}"
+                    )
+                    if process.exitcode == 130:
+                        raise KeyboardInterrupt
+                    raise JobFailedError(f"{name}: {detail} (details: {error_file})")
+                state[name] = "done"
+                if on_done is not None:
+                    on_done(job)
+            if on_poll is not None:
+                on_poll(dict(state))
+            if running:
+                time.sleep(poll_seconds)
+    finally:
+        for _job, process in running.values():
+            if process.exitcode is None:
+                process.terminate()
+        for _job, process in running.values():
+            process.join(timeout=10)

@@ -1,0 +1,181 @@
+"""``report.md`` and ``report.json`` of a run, and the same tables and verdicts on the terminal."""
+
+from __future__ import annotations
+
+import platform
+import sys
+from collections.abc import Mapping, Sequence
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+
+from cod_core.benchmark.claims import Verdict
+from cod_core.benchmark.plan import NOISE_TITLES, RunPlan
+from cod_core.benchmark.run_directory import atomic_write_json, atomic_write_text
+from cod_core.benchmark.tables import TableData
+
+PACKAGES = (
+    "cod-core",
+    "cod-eval",
+    "cod-datasets",
+    "cod-detectors",
+    "torch",
+    "numpy",
+    "scipy",
+    "rich",
+)
+QUICK_BANNER = "QUICK RUN (--quick): a smoke look with a few frames and steps; these numbers are NOT the benchmark."
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of COD's packages and of its main dependencies, and of Python."""
+    found = {"python": sys.version.split()[0], "platform": platform.platform()}
+    for name in PACKAGES:
+        try:
+            found[name] = version(name)
+        except PackageNotFoundError:
+            continue
+    return found
+
+
+def noise_definitions() -> dict[str, dict[str, float]]:
+    """Standard deviations of every noise setting (the engine's presets)."""
+    from cod_core.engine.noise import NOISE_PRESETS
+
+    return {
+        name: {"rotation_std_rad": rot, "translation_std_m": trans}
+        for name, (rot, trans) in NOISE_PRESETS.items()
+        if name in NOISE_TITLES
+    }
+
+
+def _seconds(value: float) -> str:
+    return f"{value / 60:.1f} min" if value >= 90 else f"{value:.1f} s"
+
+
+def verdict_lines(verdicts: Sequence[Verdict]) -> list[str]:
+    return [f"[{v.label}] {v.kind}: {v.statement} — {v.numbers}" for v in verdicts]
+
+
+def print_results(
+    console: Console, plan: RunPlan, tables: Sequence[TableData], verdicts: Sequence[Verdict]
+) -> None:
+    """The tables, then every claim and floor with PASS / FAIL."""
+    if plan.settings.quick:
+        console.print(f"[bold yellow]{QUICK_BANNER}[/bold yellow]")
+    for table in tables:
+        console.print(table.to_rich())
+    for v, line in zip(verdicts, verdict_lines(verdicts)):
+        colour = "green" if v.passed else "red"
+        console.print(f"[{colour}]{line}[/{colour}]", highlight=False)
+
+
+def report_markdown(
+    *,
+    plan: RunPlan,
+    tables: Sequence[TableData],
+    verdicts: Sequence[Verdict],
+    timings: Mapping[str, float],
+    training_timings: Mapping[str, float],
+    data: Mapping[str, Any],
+    versions: Mapping[str, str],
+    artefacts: Mapping[str, Any],
+) -> str:
+    s = plan.settings
+    out = [
+        f"# cod run — {s.detector} on {s.dataset} ({'synthetic' if s.data_root is None else s.data_root})",
+        "",
+    ]
+    if s.quick:
+        out += [f"> **{QUICK_BANNER}**", ""]
+    out += ["## Claims and floors", ""]
+    out += [f"- **{v.label}** ({v.kind}) {v.statement}: {v.numbers}" for v in verdicts]
+    out += ["", "## Tables", ""]
+    for table in tables:
+        out += [table.to_markdown()]
+    out += ["## Settings", ""]
+    out += [f"- {note}" for note in plan.notes]
+    out += [
+        f"- preset `{s.preset}`, seed {s.seed} (training and noise draws), data seed {s.data_seed}",
+        f"- data: {data.get('root')} — {data.get('train_frames')} train / {data.get('val_frames')} "
+        f"validation frames ({data.get('source')})",
+        f"- budget: batch size {plan.budget.batch_size}; "
+        + ", ".join(f"`{t.name}` {t.steps} steps" for t in plan.trainings),
+        "- evaluation: cod-eval, KITTI R40 on the held-out validation split; last checkpoints "
+        "(no model selection on the validation split); CP with 3D IoU 0.5 and 2D IoU 0.5",
+        "",
+        "| model | what | training noise | steps | wall time |",
+        "|---|---|---|---:|---:|",
+    ]
+    for t in plan.trainings:
+        wall = training_timings.get(t.name)
+        out.append(
+            f"| `{t.name}` | {t.description} | {t.calibration_noise} | {t.steps} | "
+            f"{_seconds(wall) if wall is not None else '-'} |"
+        )
+    out += ["", "Calibration noise (standard deviation per axis, seeded per frame):", ""]
+    for name, std in noise_definitions().items():
+        out.append(
+            f"- `{name}` ({NOISE_TITLES[name]}): rotation {std['rotation_std_rad']} rad, "
+            f"translation {std['translation_std_m']} m"
+        )
+    out += ["", "## Timings per stage", "", "| stage | wall time |", "|---|---:|"]
+    out += [f"| {name} | {_seconds(sec)} |" for name, sec in timings.items()]
+    out += ["", "## Package versions", ""]
+    out += [f"- {name} {ver}" for name, ver in versions.items()]
+    out += ["", "## Files", ""]
+    for key, value in artefacts.items():
+        if isinstance(value, list):
+            out.append(
+                f"- {key}: {len(value)} files in `{Path(value[0]).parent}`"
+                if value
+                else f"- {key}: none"
+            )
+        else:
+            out.append(f"- {key}: `{value}`")
+    return "\n".join(out) + "\n"
+
+
+def write_reports(
+    run_root: Path,
+    *,
+    plan: RunPlan,
+    tables: Sequence[TableData],
+    verdicts: Sequence[Verdict],
+    scores: Mapping[str, Mapping[str, Any]],
+    timings: Mapping[str, float],
+    training_timings: Mapping[str, float],
+    data: Mapping[str, Any],
+    artefacts: Mapping[str, Any],
+) -> tuple[Path, Path]:
+    """Write ``report.md`` and ``report.json`` into ``run_root`` (atomically); returns both paths."""
+    versions = package_versions()
+    markdown = report_markdown(
+        plan=plan,
+        tables=tables,
+        verdicts=verdicts,
+        timings=timings,
+        training_timings=training_timings,
+        data=data,
+        versions=versions,
+        artefacts=artefacts,
+    )
+    payload = {
+        "benchmark": not plan.settings.quick,
+        "note": QUICK_BANNER if plan.settings.quick else None,
+        "plan": plan.to_dict(),
+        "data": dict(data),
+        "noise": noise_definitions(),
+        "versions": versions,
+        "timings_s": dict(timings),
+        "training_timings_s": dict(training_timings),
+        "claims": [v.to_dict() for v in verdicts],
+        "tables": {t.key: t.to_dict() for t in tables},
+        "scores": dict(scores),
+        "artefacts": dict(artefacts),
+    }
+    md = atomic_write_text(run_root / "report.md", markdown)
+    js = atomic_write_json(run_root / "report.json", payload)
+    return md, js

@@ -1,0 +1,112 @@
+"""A benchmark run directory: one marker file per finished stage, written last and atomically.
+
+Layout::
+
+    RUN/stages/<stage>.json     the marker: when the stage finished, how long it took, what it made
+    RUN/...                     the artefacts the stages write (train/, predict/, eval/, report.*)
+
+A stage's artefacts are complete when, and only when, its marker exists: the marker is the
+last file a stage writes (temp file + rename), so an interrupted stage (Ctrl-C, a crash) has no
+marker and is run again by the next ``cod run`` with the same ``--out``, while every stage that
+finished keeps its artefacts and is skipped.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+STAGES: tuple[str, ...] = ("data", "train", "predict", "evaluate", "report")
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temp file in the same folder and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def atomic_write_text(path: Path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_json(path: Path, payload: Any) -> Path:
+    """``payload`` as indented JSON, atomically."""
+    return atomic_write_text(path, json.dumps(payload, indent=2, sort_keys=False) + "\n")
+
+
+class RunDirectory:
+    """The folder of one ``cod run`` and its stage markers.
+
+    Args:
+        root: the run folder (``--out``); created on first use.
+    """
+
+    def __init__(self, *, root: Path) -> None:
+        self.root = Path(root)
+
+    @property
+    def markers(self) -> Path:
+        return self.root / "stages"
+
+    def marker_path(self, stage: str) -> Path:
+        return self.markers / f"{stage}.json"
+
+    def is_done(self, stage: str) -> bool:
+        """Whether ``stage`` finished (its marker exists and is readable JSON)."""
+        return self.read_marker(stage) is not None
+
+    def read_marker(self, stage: str) -> dict[str, Any] | None:
+        """The stage's marker, or None when it did not finish (a damaged marker counts as not done)."""
+        path = self.marker_path(stage)
+        if not path.is_file():
+            return None
+        try:
+            marker = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None
+        return marker if isinstance(marker, dict) else None
+
+    def mark_done(self, stage: str, *, seconds: float, outputs: dict[str, Any]) -> dict[str, Any]:
+        """Write the stage's marker (call after every artefact of the stage is on disk)."""
+        marker = {
+            "stage": stage,
+            "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "seconds": round(float(seconds), 3),
+            "outputs": outputs,
+        }
+        atomic_write_json(self.marker_path(stage), marker)
+        return marker
+
+    def invalidate_from(self, stage: str) -> list[str]:
+        """Remove the markers of ``stage`` and every later stage; returns the removed names."""
+        removed = []
+        for name in STAGES[STAGES.index(stage) :]:
+            path = self.marker_path(name)
+            if path.is_file():
+                path.unlink()
+                removed.append(name)
+        return removed
+
+    def stage_seconds(self) -> dict[str, float]:
+        """Wall seconds of every finished stage, in stage order."""
+        out = {}
+        for name in STAGES:
+            marker = self.read_marker(name)
+            if marker is not None:
+                out[name] = float(marker.get("seconds", 0.0))
+        return out

@@ -1,0 +1,335 @@
+"""The stages of ``cod run`` over one run directory: data → train → predict → evaluate → report.
+
+A stage that finished (its marker exists, :class:`RunDirectory`) is skipped; inside the train
+and predict stages every model and every prediction has its own marker too, so an interrupted
+stage redoes only what did not finish. Trainings and predictions run in child processes, two
+side by side on a two-core CPU, one thread each.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+
+from cod_core.benchmark.plan import CLASS_NAMES, RunPlan, Training
+from cod_core.benchmark.processes import Job, run_jobs
+from cod_core.benchmark.progress import JobProgress, frame_progress
+from cod_core.benchmark.run_directory import RunDirectory, atomic_write_json
+from cod_core.errors import CodInputError
+
+Log = Callable[[str], None]
+
+
+class SettingsMismatchError(CodInputError):
+    """``--out`` holds a run made with other settings."""
+
+
+def parallel_slots(plan: RunPlan) -> int:
+    """Child processes side by side: two on a CPU (one per core), one on a GPU."""
+    import torch
+
+    return 1 if torch.cuda.is_available() else 2
+
+
+class BenchmarkRun:
+    """One detector's run in ``root``.
+
+    Args:
+        plan: what to do (:func:`cod_core.benchmark.plan.make_plan`).
+        root: the run directory (``--out``).
+        resume: continue an interrupted training from its last checkpoint.
+        console: where progress and messages go.
+    """
+
+    def __init__(
+        self, *, plan: RunPlan, root: Path, resume: bool = False, console: Console | None = None
+    ) -> None:
+        self.plan = plan
+        self.dir = RunDirectory(root=root)
+        self.resume = resume
+        self.console = console or Console(stderr=True)
+
+    # ------------------------------------------------------------------ bookkeeping
+    @property
+    def root(self) -> Path:
+        return self.dir.root
+
+    def check_settings(self) -> None:
+        """Record the plan in ``run.json``, or refuse a directory made with another plan."""
+        path = self.root / "run.json"
+        wanted = self.plan.to_dict()
+        if path.is_file():
+            try:
+                found = json.loads(path.read_text(encoding="utf-8"))
+            except ValueError:
+                raise SettingsMismatchError(
+                    "is not readable JSON; use another --out", path=path
+                ) from None
+            if (
+                found.get("settings") != wanted["settings"]
+                or found.get("budget") != wanted["budget"]
+            ):
+                diff = sorted(
+                    k
+                    for k in wanted["settings"]
+                    if found.get("settings", {}).get(k) != wanted["settings"][k]
+                ) or ["budget"]
+                raise SettingsMismatchError(
+                    f"holds a run with other settings ({', '.join(diff)} differ); use another --out",
+                    path=path,
+                )
+            return
+        atomic_write_json(path, wanted)
+
+    def _stage(self, name: str, body: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+        marker = self.dir.read_marker(name)
+        if marker is not None:
+            self.console.print(
+                f"[dim]{name}: done before ({marker['seconds']:.0f} s), skipped[/dim]"
+            )
+            return marker["outputs"]
+        self.console.print(f"[bold]{name}[/bold] …")
+        start = time.perf_counter()
+        outputs = body()
+        seconds = time.perf_counter() - start
+        self.dir.mark_done(name, seconds=seconds, outputs=outputs)
+        self.console.print(f"{name}: finished in {seconds:.1f} s")
+        return outputs
+
+    def run(self) -> dict[str, Any]:
+        """Every stage in order; returns the report stage's outputs (paths)."""
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.check_settings()
+        data = self._stage("data", self.stage_data)
+        self._stage("train", lambda: self.stage_train(data))
+        self._stage("predict", lambda: self.stage_predict(data))
+        self._stage("evaluate", lambda: self.stage_evaluate(data))
+        return self._stage("report", lambda: self.stage_report(data))
+
+    # ------------------------------------------------------------------ data
+    def stage_data(self) -> dict[str, Any]:
+        s, budget = self.plan.settings, self.plan.budget
+        if s.data_root is not None:
+            from cod_core.plugins import get_dataset
+
+            root = Path(s.data_root).expanduser().resolve()
+            if not root.is_dir():
+                raise CodInputError("data root not found", path=root)
+            spec = get_dataset(s.dataset)
+            train = spec.build(root, "train", lidar_only=True)
+            val = spec.build(root, "val", lidar_only=True)
+            return {
+                "root": str(root),
+                "dataset": s.dataset,
+                "source": "user data",
+                "train_frames": len(train),
+                "val_frames": len(val),
+            }
+        from cod_core.benchmark.synthetic_cache import ensure_synthetic
+
+        options = {
+            "format": s.dataset,
+            "frames": budget.train_frames + budget.val_frames,
+            "seed": s.data_seed,
+            "split": {"train": budget.train_frames, "val": budget.val_frames},
+        }
+        with frame_progress("synthetic data", options["frames"]) as update:
+            root, generated = ensure_synthetic(options, on_frame=update)
+        self.console.print(
+            f"synthetic {s.dataset} data: {'generated' if generated else 'cached'} in {root}"
+        )
+        return {
+            "root": str(root),
+            "dataset": s.dataset,
+            "source": f"synthetic, seed {s.data_seed}, {'generated' if generated else 'from the cache'}",
+            "train_frames": budget.train_frames,
+            "val_frames": budget.val_frames,
+            "options": options,
+        }
+
+    # ------------------------------------------------------------------ train
+    def training_dir(self, name: str) -> Path:
+        return self.root / "train" / name
+
+    def training_config(self, training: Training, data: dict[str, Any]) -> dict[str, Any]:
+        """The engine config of one training."""
+        from cod_core.benchmark.configs import training_config
+
+        return training_config(plan=self.plan, training=training, data=data)
+
+    def stage_train(self, data: dict[str, Any]) -> dict[str, Any]:
+        jobs, progress_logs = [], {}
+        for training in self.plan.trainings:
+            marker = f"train.{training.name}"
+            if self.dir.is_done(marker):
+                continue
+            out_dir = self.training_dir(training.name)
+            if not self.resume and (out_dir / "checkpoints" / "last.pt").is_file():
+                self.console.print(
+                    f"[yellow]{training.name}: an unfinished training is in {out_dir}; starting it "
+                    "again (pass --resume to continue it)[/yellow]"
+                )
+            jobs.append(
+                Job(
+                    name=training.name,
+                    function="cod_core.benchmark.jobs:train_job",
+                    kwargs={
+                        "config": self.training_config(training, data),
+                        "out_dir": str(out_dir),
+                        "resume": self.resume,
+                        "done_file": str(self.dir.marker_path(marker)),
+                    },
+                )
+            )
+            progress_logs[training.name] = (out_dir / "log.jsonl", training.steps)
+        if jobs:
+            with JobProgress(progress_logs) as progress:
+                run_jobs(
+                    jobs,
+                    workdir=self.root / "train",
+                    parallel=parallel_slots(self.plan),
+                    on_poll=progress.update,
+                )
+        outputs = {}
+        for training in self.plan.trainings:
+            marker = self.dir.read_marker(f"train.{training.name}") or {}
+            outputs[training.name] = {
+                "checkpoint": marker.get("last_checkpoint"),
+                "seconds": marker.get("seconds"),
+                "steps": marker.get("steps"),
+            }
+        return outputs
+
+    # ------------------------------------------------------------------ predict
+    def checkpoint(self, name: str) -> Path:
+        return self.training_dir(name) / "checkpoints" / "last.pt"
+
+    def prediction_dir(self, name: str) -> Path:
+        return self.root / "predict" / name
+
+    def stage_predict(self, data: dict[str, Any]) -> dict[str, Any]:
+        entries = []
+        for p in self.plan.predictions:
+            done = self.dir.marker_path(f"predict.{p.name}")
+            if done.is_file():
+                continue
+            entry = {
+                "checkpoint": str(self.checkpoint(p.model)),
+                "out_dir": str(self.prediction_dir(p.name)),
+                "method": p.method,
+                "split": "val",
+                "calib_noise": p.noise,
+                "seed": self.plan.settings.seed,
+                "done_file": str(done),
+            }
+            if p.image_model is not None:
+                entry["image_checkpoint"] = str(self.checkpoint(p.image_model))
+            entries.append(entry)
+        slots = parallel_slots(self.plan)
+        groups = [entries[i::slots] for i in range(slots) if entries[i::slots]]
+        if groups:
+            with JobProgress.counting(
+                len(entries), [Path(e["done_file"]) for e in entries]
+            ) as progress:
+                run_jobs(
+                    [
+                        Job(
+                            name=f"predict{i}",
+                            function="cod_core.benchmark.jobs:predict_jobs",
+                            kwargs={"predictions": g},
+                        )
+                        for i, g in enumerate(groups)
+                    ],
+                    workdir=self.root / "predict",
+                    parallel=slots,
+                    on_poll=progress.update,
+                )
+        return {p.name: str(self.prediction_dir(p.name)) for p in self.plan.predictions}
+
+    # ------------------------------------------------------------------ evaluate
+    def stage_evaluate(self, data: dict[str, Any]) -> dict[str, Any]:
+        from cod_core.benchmark.plots import write_pr_plots
+        from cod_core.benchmark.scoring import ground_truth_location, score_prediction
+
+        scores = {}
+        with frame_progress("evaluate", len(self.plan.predictions)) as update:
+            for i, p in enumerate(self.plan.predictions):
+                pred_dir = self.prediction_dir(p.name)
+                gt_dir, split_file = ground_truth_location(pred_dir, Path(data["root"]), "val")
+                scores[p.name] = score_prediction(
+                    prediction_dir=pred_dir, gt_dir=gt_dir, split_file=split_file
+                )
+                atomic_write_json(self.root / "eval" / f"{p.name}.json", scores[p.name].to_dict())
+                update(i + 1, len(self.plan.predictions))
+        bbox_methods = [("projection", "projection"), ("matching", "matching")]
+        if self.plan.settings.ablation:
+            bbox_methods.append(("cod_clean", "COD (no noise training)"))
+        bbox_methods.append(("cod", "COD"))
+        plots = write_pr_plots(
+            scores,
+            self.root / "plots",
+            bbox_methods=bbox_methods,
+            ap3d_methods=[("projection", f"{self.plan.settings.detector} alone"), ("cod", "COD")],
+        )
+        if not plots:
+            self.console.print(
+                "[yellow]no precision-recall plots: pip install 'cod-eval[plot]'[/yellow]"
+            )
+        return {
+            "scores": {
+                p.name: str(self.root / "eval" / f"{p.name}.json") for p in self.plan.predictions
+            },
+            "plots": [str(p) for p in plots],
+        }
+
+    def load_scores(self) -> dict[str, dict[str, Any]]:
+        return {
+            p.name: json.loads((self.root / "eval" / f"{p.name}.json").read_text(encoding="utf-8"))
+            for p in self.plan.predictions
+        }
+
+    # ------------------------------------------------------------------ report
+    def stage_report(self, data: dict[str, Any]) -> dict[str, Any]:
+        from cod_core.benchmark.claims import run_verdicts
+        from cod_core.benchmark.gallery_stage import write_run_gallery
+        from cod_core.benchmark.report import write_reports
+        from cod_core.benchmark.tables import run_tables
+
+        scores = self.load_scores()
+        tables = run_tables(self.plan, scores)
+        verdicts = run_verdicts(self.plan, scores)
+        gallery = write_run_gallery(self, data)
+        evaluate = self.dir.read_marker("evaluate") or {}
+        artefacts = {
+            "run directory": str(self.root),
+            "precision-recall plots": evaluate.get("outputs", {}).get("plots", []),
+            "gallery": [str(p) for p in gallery],
+            "scores": str(self.root / "eval"),
+            "predictions": str(self.root / "predict"),
+            "checkpoints": str(self.root / "train"),
+        }
+        timings = self.dir.stage_seconds()
+        training_timings = {
+            t.name: (self.dir.read_marker(f"train.{t.name}") or {}).get("seconds")
+            for t in self.plan.trainings
+        }
+        md, js = write_reports(
+            self.root,
+            plan=self.plan,
+            tables=tables,
+            verdicts=verdicts,
+            scores=scores,
+            timings=timings,
+            training_timings={k: v for k, v in training_timings.items() if v is not None},
+            data=data,
+            artefacts=artefacts,
+        )
+        return {"report_md": str(md), "report_json": str(js), **artefacts}
+
+
+__all__ = ["CLASS_NAMES", "BenchmarkRun", "SettingsMismatchError"]

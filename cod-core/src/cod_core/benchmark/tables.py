@@ -1,0 +1,230 @@
+"""The paper's tables from the scores of a run: rich tables for the terminal, Markdown for report.md.
+
+- 3D and 2D accuracy (paper Tables I/II): 3D AP and Bbox AP, easy/moderate/hard, per class and mAP;
+- Consistency Precision (paper Table V): matching vs COD, per noise setting and class;
+- noise robustness (paper Tables III/IV): Bbox AP (moderate) under each calibration noise.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from rich.table import Table
+
+from cod_core.benchmark.plan import CLASS_NAMES, NOISE_SETTINGS, NOISE_TITLES, RunPlan
+from cod_core.benchmark.scoring import ap_value, cp_value
+
+DIFFICULTIES = ("easy", "moderate", "hard")
+SHORT_DIFFICULTY = {"easy": "E", "moderate": "M", "hard": "H"}
+SHORT_CLASS = {"Car": "Car", "Pedestrian": "Ped.", "Cyclist": "Cyc.", "mAP": "mAP"}
+
+
+@dataclass(frozen=True, kw_only=True)
+class TableData:
+    """A table as plain strings: ``columns`` headers, ``rows`` cells, ``caption`` a note."""
+
+    key: str
+    title: str
+    columns: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+    caption: str = ""
+
+    def to_rich(self) -> Table:
+        table = Table(title=self.title, caption=self.caption or None, title_justify="left")
+        for i, column in enumerate(self.columns):
+            table.add_column(column, justify="left" if i == 0 else "right", no_wrap=i == 0)
+        for row in self.rows:
+            table.add_row(*row)
+        return table
+
+    def to_markdown(self) -> str:
+        lines = [f"**{self.title}**", "", "| " + " | ".join(self.columns) + " |"]
+        lines.append("|" + "|".join(["---"] + ["---:"] * (len(self.columns) - 1)) + "|")
+        lines += ["| " + " | ".join(row) + " |" for row in self.rows]
+        if self.caption:
+            lines += ["", self.caption]
+        return "\n".join(lines) + "\n"
+
+    @classmethod
+    def from_dict(cls, key: str, data: Mapping[str, Any]) -> TableData:
+        """The inverse of :meth:`to_dict`."""
+        return cls(
+            key=key,
+            title=str(data["title"]),
+            columns=tuple(data["columns"]),
+            rows=tuple(tuple(r) for r in data["rows"]),
+            caption=str(data.get("caption", "")),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "title": self.title,
+            "columns": list(self.columns),
+            "rows": [list(r) for r in self.rows],
+            "caption": self.caption,
+        }
+
+
+def fmt(value: float | None) -> str:
+    """A percentage with one decimal, or ``n/a`` when not evaluated."""
+    return "n/a" if value is None else f"{value:.1f}"
+
+
+def _accuracy_table(
+    key: str,
+    title: str,
+    rows: Sequence[tuple[str, Mapping[str, Any]]],
+    metric: str,
+    overlaps: str,
+    caption: str,
+) -> TableData:
+    groups = (*CLASS_NAMES, "mAP")
+    columns = ["method"] + [
+        f"{SHORT_CLASS[g]} {SHORT_DIFFICULTY[d]}" for g in groups for d in DIFFICULTIES
+    ]
+    body = []
+    for label, scores in rows:
+        body.append(
+            (
+                label,
+                *(
+                    fmt(ap_value(scores, g, metric, d, overlaps=overlaps))
+                    for g in groups
+                    for d in DIFFICULTIES
+                ),
+            )
+        )
+    return TableData(
+        key=key, title=title, columns=tuple(columns), rows=tuple(body), caption=caption
+    )
+
+
+def accuracy_tables(plan: RunPlan, scores: Mapping[str, Mapping[str, Any]]) -> list[TableData]:
+    """3D AP (loose: Car 0.5, Ped./Cyc. 0.25; and strict: 0.7 / 0.5) and Bbox AP (0.7 / 0.5), noise-free."""
+    det = plan.settings.detector
+    rows3d = [(f"{det} alone (projection)", scores["projection-none"])]
+    rows2d = [
+        (f"{det} + projection", scores["projection-none"]),
+        (f"{det} + RT-DETR matching", scores["matching-none"]),
+    ]
+    if plan.settings.ablation:
+        rows3d.append(("COD, trained without noise", scores["cod_clean-none"]))
+        rows2d.append(("COD, trained without noise", scores["cod_clean-none"]))
+    rows3d.append(("COD", scores["cod-none"]))
+    rows2d.append(("COD", scores["cod-none"]))
+    r40 = "R40, percent, held-out validation frames, true calibration"
+    return [
+        _accuracy_table(
+            "ap3d_loose",
+            "3D AP (paper Table I) — IoU Car 0.5, Ped./Cyc. 0.25",
+            rows3d,
+            "3d",
+            "loose",
+            r40,
+        ),
+        _accuracy_table(
+            "ap3d_strict",
+            "3D AP — IoU Car 0.7, Ped./Cyc. 0.5 (KITTI strict)",
+            rows3d,
+            "3d",
+            "strict",
+            r40,
+        ),
+        _accuracy_table(
+            "bbox",
+            "Bbox AP (paper Table II) — IoU Car 0.7, Ped./Cyc. 0.5",
+            rows2d,
+            "bbox",
+            "strict",
+            r40,
+        ),
+    ]
+
+
+def cp_table(plan: RunPlan, scores: Mapping[str, Mapping[str, Any]]) -> TableData:
+    """CP per class (3D IoU 0.5, 2D IoU 0.5): matching vs COD under every noise setting."""
+    columns = ("calibration", "method", *(SHORT_CLASS[c] for c in CLASS_NAMES), "mean")
+    body = []
+    methods = [("matching", "matching")]
+    if plan.settings.ablation:
+        methods.append(("cod_clean", "COD, trained without noise"))
+    methods.append(("cod", "COD"))
+    for noise in NOISE_SETTINGS:
+        for prefix, label in methods:
+            s = scores[f"{prefix}-{noise}"]
+            values = [cp_value(s, c) for c in CLASS_NAMES]
+            body.append(
+                (
+                    NOISE_TITLES[noise],
+                    label,
+                    *(fmt(v) for v in values),
+                    fmt(sum(values) / len(values)),
+                )
+            )
+    return TableData(
+        key="cp",
+        title="Consistency Precision (paper Table V) — 3D IoU 0.5, 2D IoU 0.5",
+        columns=columns,
+        rows=tuple(body),
+        caption="percent of ground-truth objects found with a consistent 3D and 2D box",
+    )
+
+
+def noise_table(plan: RunPlan, scores: Mapping[str, Mapping[str, Any]]) -> TableData:
+    """Bbox AP (moderate) under every noise setting: projection, COD without / with noise training."""
+    columns = ("calibration", "method", *(SHORT_CLASS[c] for c in (*CLASS_NAMES, "mAP")))
+    methods = [("projection", "projection"), ("matching", "matching")]
+    if plan.settings.ablation:
+        methods.append(("cod_clean", "COD, trained without noise"))
+    methods.append(("cod", "COD, trained with noise"))
+    body = []
+    for noise in NOISE_SETTINGS:
+        for prefix, label in methods:
+            s = scores[f"{prefix}-{noise}"]
+            body.append(
+                (
+                    NOISE_TITLES[noise],
+                    label,
+                    *(fmt(ap_value(s, c, "bbox")) for c in (*CLASS_NAMES, "mAP")),
+                )
+            )
+    caption = "Bbox AP R40, moderate, IoU Car 0.7 / Ped. Cyc. 0.5"
+    if not plan.settings.ablation:
+        caption += "; run with --ablation to add COD trained without noise"
+    return TableData(
+        key="noise",
+        title="Bbox AP under calibration noise (paper Tables III/IV)",
+        columns=columns,
+        rows=tuple(body),
+        caption=caption,
+    )
+
+
+def run_tables(plan: RunPlan, scores: Mapping[str, Mapping[str, Any]]) -> list[TableData]:
+    """Every table of one run, in report order."""
+    return [*accuracy_tables(plan, scores), cp_table(plan, scores), noise_table(plan, scores)]
+
+
+def combined_cp_table(per_detector: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> TableData:
+    """Paper Table V over detectors: CP of matching and COD, noise-free and under paper noise."""
+    columns = ["detector", "method"] + [
+        f"{SHORT_CLASS[c]} {tag}" for tag in ("clean", "noisy") for c in CLASS_NAMES
+    ]
+    body = []
+    for detector, scores in per_detector.items():
+        for prefix, label in (("matching", "matching"), ("cod", "COD")):
+            cells = [
+                fmt(cp_value(scores[f"{prefix}-{noise}"], c))
+                for noise in ("none", "paper")
+                for c in CLASS_NAMES
+            ]
+            body.append((detector, label, *cells))
+    return TableData(
+        key="cp_all",
+        title="Consistency Precision of every detector (paper Table V)",
+        columns=tuple(columns),
+        rows=tuple(body),
+        caption="clean: true calibration; noisy: paper noise. 3D IoU 0.5, 2D IoU 0.5",
+    )

@@ -1,0 +1,36 @@
+"""A micro configuration of ``cod run``: a few frames and optimizer steps, the full code path."""
+
+from __future__ import annotations
+
+import pytest
+
+from cod_core.benchmark import plan as plan_module
+
+MICRO = plan_module.Budget(
+    train_frames=4,
+    val_frames=2,
+    cod_steps=2,
+    image_steps=2,
+    lidar_steps=2,
+    batch_size=2,
+    gallery_frames=1,
+)
+
+
+@pytest.fixture
+def micro_run(monkeypatch, tmp_path):
+    """``--quick`` shrunk to MICRO, synthetic data cached under tmp_path; returns a runner
+    ``run(*args) -> click Result`` of ``cod run``."""
+    from click.testing import CliRunner
+
+    from cod_core.cli.main import cli
+
+    monkeypatch.setitem(plan_module.BUDGETS, "quick", MICRO)
+    monkeypatch.setenv("COD_CACHE", str(tmp_path / "cache"))
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        monkeypatch.setenv(var, "1")
+
+    def run(*args: str):
+        return CliRunner().invoke(cli, ["run", "--quick", *args], catch_exceptions=False)
+
+    return run

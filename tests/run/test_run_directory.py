@@ -1,0 +1,91 @@
+"""Stage markers of a run directory and the synthetic-data cache of ``cod run``."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from cod_core.benchmark.run_directory import STAGES, RunDirectory, atomic_write_text
+from cod_core.benchmark.synthetic_cache import ensure_synthetic, synthetic_key
+
+
+def test_marker_written_last_and_read_back(tmp_path):
+    run = RunDirectory(root=tmp_path / "run")
+    assert not run.is_done("data")
+    run.mark_done("data", seconds=1.25, outputs={"root": "/x"})
+    assert run.is_done("data")
+    marker = run.read_marker("data")
+    assert marker["outputs"] == {"root": "/x"} and marker["seconds"] == 1.25
+    assert run.stage_seconds() == {"data": 1.25}
+    assert not list((tmp_path / "run" / "stages").glob("*.tmp"))
+
+
+def test_damaged_marker_counts_as_not_done(tmp_path):
+    run = RunDirectory(root=tmp_path)
+    run.marker_path("train").parent.mkdir(parents=True)
+    run.marker_path("train").write_text("{not json", encoding="utf-8")
+    assert not run.is_done("train")
+
+
+def test_invalidate_from_removes_later_stages_only(tmp_path):
+    run = RunDirectory(root=tmp_path)
+    for stage in STAGES:
+        run.mark_done(stage, seconds=0.0, outputs={})
+    assert run.invalidate_from("predict") == ["predict", "evaluate", "report"]
+    assert [s for s in STAGES if run.is_done(s)] == ["data", "train"]
+
+
+def test_atomic_write_leaves_old_file_on_failure(tmp_path, monkeypatch):
+    target = tmp_path / "report.md"
+    atomic_write_text(target, "old")
+
+    def broken_replace(*_args):
+        raise OSError("disk full")
+
+    monkeypatch.setattr("cod_core.benchmark.run_directory.os.replace", broken_replace)
+    with pytest.raises(OSError):
+        atomic_write_text(target, "new")
+    assert target.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report.md"]
+
+
+def test_synthetic_key_covers_every_option():
+    base = {"format": "kitti", "frames": 4, "seed": 0, "split": {"train": 3, "val": 1}}
+    keys = {
+        synthetic_key(base),
+        synthetic_key({**base, "seed": 1}),
+        synthetic_key({**base, "frames": 5, "split": {"train": 4, "val": 1}}),
+        synthetic_key({**base, "split": {"train": 2, "val": 2}}),
+        synthetic_key({**base, "format": "dair-v2x-i"}),
+        synthetic_key({**base, "cars": (1, 2)}),
+    }
+    assert len(keys) == 6
+    assert synthetic_key(dict(reversed(list(base.items())))) == synthetic_key(base)
+
+
+def test_synthetic_set_generated_once_then_cached(tmp_path):
+    options = {"format": "kitti", "frames": 2, "seed": 3, "split": {"train": 1, "val": 1}}
+    calls = []
+    folder, generated = ensure_synthetic(
+        options, root=tmp_path, on_frame=lambda d, t: calls.append((d, t))
+    )
+    assert generated and calls[-1] == (2, 2)
+    assert (folder / "ImageSets" / "val.txt").read_text().split() == ["000001"]
+    stamp = (folder / "training" / "velodyne" / "000000.bin").stat().st_mtime_ns
+    again, generated_again = ensure_synthetic(options, root=tmp_path)
+    assert again == folder and not generated_again
+    assert (folder / "training" / "velodyne" / "000000.bin").stat().st_mtime_ns == stamp
+    assert json.loads((folder / "cod_cache.json").read_text())["options"]["seed"] == 3
+
+
+def test_interrupted_generation_leaves_no_set(tmp_path, monkeypatch):
+    options = {"format": "kitti", "frames": 3, "seed": 0, "split": {"train": 2, "val": 1}}
+
+    def interrupt(done, _total):
+        if done == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        ensure_synthetic(options, root=tmp_path, on_frame=interrupt)
+    assert list((tmp_path / "synthetic").iterdir()) == []

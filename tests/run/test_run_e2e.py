@@ -1,0 +1,109 @@
+"""``cod run`` end to end on a micro configuration: every stage, every report file and table."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import cv2
+
+from cod_core.benchmark.plan import CLASS_NAMES, NOISE_SETTINGS
+from cod_core.benchmark.run_directory import STAGES
+
+TABLE_KEYS = ("ap3d_loose", "ap3d_strict", "bbox", "cp", "noise")
+NUMBER = re.compile(r"^(\d+\.\d|n/a)$")
+
+
+def _check_table(table, key):
+    width = len(table["columns"])
+    assert table["rows"], f"table {key} has no rows"
+    for row in table["rows"]:
+        assert len(row) == width, f"table {key}: row {row} has {len(row)} cells, not {width}"
+        labels = 2 if key in ("cp", "noise") else 1
+        for cell in row[labels:]:
+            assert NUMBER.match(cell), f"table {key}: cell {cell!r} is not a percentage"
+    return table
+
+
+def test_micro_run_writes_every_artefact(micro_run, tmp_path):
+    out = tmp_path / "run"
+    result = micro_run("--detector", "pointpillars", "--out", str(out))
+    assert result.exit_code == 0, result.output
+
+    for stage in STAGES:
+        assert (out / "stages" / f"{stage}.json").is_file(), stage
+    report = json.loads((out / "report.json").read_text())
+    assert report["benchmark"] is False and "NOT the benchmark" in report["note"]
+    assert set(report["tables"]) == set(TABLE_KEYS)
+    tables = {k: _check_table(report["tables"][k], k) for k in TABLE_KEYS}
+    # the CP table holds matching and COD under each noise setting; the noise table adds projection
+    assert len(tables["cp"]["rows"]) == 2 * len(NOISE_SETTINGS)
+    assert len(tables["noise"]["rows"]) == 3 * len(NOISE_SETTINGS)
+    assert tables["bbox"]["columns"][1:4] == ["Car E", "Car M", "Car H"]
+
+    predictions = {f"{m}-{n}" for m in ("cod", "projection", "matching") for n in NOISE_SETTINGS}
+    assert set(report["scores"]) == predictions
+    for name in predictions:
+        scores = report["scores"][name]
+        assert set(scores["cp"]["cp"]) == set(CLASS_NAMES)
+        assert scores["kitti_strict"]["settings"]["frames"] == 2
+        assert (out / "predict" / name / "meta.json").is_file()
+        assert len(list((out / "predict" / name / "data").glob("*.txt"))) == 2
+
+    claims = report["claims"]
+    assert [c["key"] for c in claims] == [
+        "noisy_bbox_ratio",
+        "noisy_cp",
+        "clean_bbox_gap",
+        "joint_3d_gap",
+        "floor_bbox",
+        "floor_3d",
+    ]
+    assert all(c["verdict"] in ("PASS", "FAIL") and c["numbers"] for c in claims)
+    assert set(report["timings_s"]) == {"data", "train", "predict", "evaluate"}
+    assert set(report["training_timings_s"]) == {"cod", "image", "lidar"}
+    assert report["versions"]["cod-core"]
+
+    plots = report["artefacts"]["precision-recall plots"]
+    assert sorted(p.split("/")[-1] for p in plots) == sorted(
+        f"{m}_{c.lower()}.png" for m in ("bbox", "3d") for c in CLASS_NAMES
+    )
+    gallery = report["artefacts"]["gallery"]
+    assert len(gallery) == 1
+    for png in [*plots, *gallery]:
+        picture = cv2.imread(png)
+        assert picture is not None and picture.shape[0] > 100 and picture.shape[1] > 100, png
+
+    markdown = (out / "report.md").read_text()
+    for table in tables.values():
+        assert table["title"] in markdown
+    assert "NOT the benchmark" in markdown and "## Timings per stage" in markdown
+    assert markdown.count("**PASS**") + markdown.count("**FAIL**") == len(claims)
+
+    for table in tables.values():
+        assert table["title"].split(" — ")[0] in result.output
+    assert len(re.findall(r"\[(PASS|FAIL)\]", result.output)) == len(claims)
+    assert str(out / "report.md") in result.output
+
+    # a second call finds every stage done and prints the same tables
+    again = micro_run("--detector", "pointpillars", "--out", str(out))
+    assert again.exit_code == 0, again.output
+    assert json.loads((out / "report.json").read_text()) == report
+    for stage in STAGES:
+        assert f"{stage}: done before" in again.output
+
+
+def test_other_settings_in_the_same_out_are_refused(micro_run, tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "run.json").write_text(json.dumps({"settings": {"detector": "second"}, "budget": {}}))
+    result = micro_run("--detector", "pointpillars", "--out", str(out))
+    assert result.exit_code == 1
+    assert "holds a run with other settings" in result.output and "detector" in result.output
+
+
+def test_unknown_detector_is_one_line(micro_run, tmp_path):
+    result = micro_run("--detector", "no-such-detector", "--out", str(tmp_path / "r"))
+    assert result.exit_code == 1
+    assert result.output.strip().count("\n") == 0
+    assert "registered detectors" in result.output
