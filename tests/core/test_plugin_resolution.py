@@ -222,3 +222,21 @@ def test_plugin_commands_cannot_replace_existing_ones(cod_plugin) -> None:
         assert f"command {refused} already exists" in error
     assert "extra" not in error
     assert {p["name"]: p for p in listed}["eval"]["error"] is None
+
+
+def test_system_exit_in_a_command_hook_is_recorded(cod_plugin) -> None:
+    class Exits:
+        @staticmethod
+        def cod_register_commands(cli):
+            @cli.command("half-added")
+            def half() -> None:
+                click.echo("should not be reachable")
+
+            sys.exit(2)
+
+    cod_plugin(Exits, name="exits-in-commands")
+    fresh = build_cli()
+    result = CliRunner().invoke(fresh, ["--help"])
+    assert result.exit_code == 0 and "eval" in result.output
+    assert "half-added" not in fresh.commands  # a hook that raised adds nothing
+    assert "SystemExit: 2" in _infos()["exits-in-commands"].error
