@@ -1,10 +1,13 @@
 """PillarNet: dynamic pillar encoder vs a per-pillar reference, sparse 2D backbone vs dense convs
-on a fully occupied grid, the kitti plan's parameter count, train/eval smoke, empty cloud (overfit:
-test_overfit.py)."""
+on a fully occupied grid, the kitti preset = OpenPCDet's kitti_models/pillarnet.yaml (parameter
+count, key names and shapes through the explicit key map), train/eval smoke with either head,
+empty cloud (overfit: test_overfit.py)."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 import torch
@@ -14,6 +17,11 @@ from cod_core.structures import collate
 from cod_core.testing import toy_frames
 from cod_detectors.models.dynamic_pillar_encoder import DynamicPillarEncoder
 from cod_detectors.models.pillarnet import build, detector_spec
+from cod_detectors.models.pillarnet_openpcdet_keys import (
+    OPENPCDET_ONLY_KEYS,
+    openpcdet_key_map,
+    openpcdet_vfe_columns,
+)
 from cod_detectors.models.sparse_backbone2d import PillarSparseBackbone2d
 
 CLASS_NAMES = ("Car", "Pedestrian", "Cyclist")
@@ -29,9 +37,9 @@ def _randomize_batch_norms(module: torch.nn.Module, seed: int) -> None:
             m.bias.data.copy_(torch.randn(m.num_features, generator=gen) * 0.1)
 
 
-def test_kitti_parameter_count() -> None:
-    # Derived layer by layer from the plan (conv weights + BN gamma/beta; no conv biases
-    # except in the head):
+def test_kitti_is_openpcdet_pillarnet_parameter_count() -> None:
+    # OpenPCDet kitti_models/pillarnet.yaml, 10,994,792 parameters (the upstream_keys fixture);
+    # derived layer by layer (conv weights + BN gamma/beta; conv biases only in the head):
     # encoder: Linear 7 → 32 (x, y, z, i + 3 centre offsets) 224 + BN 64            =       288
     # conv1: 2 × (9·32·32 + 64)                                                        =    18,560
     # conv2: 9·32·64 + 128 + 2 × (9·64·64 + 128)                                       =    92,544
@@ -40,16 +48,93 @@ def test_kitti_parameter_count() -> None:
     # conv5 (dense): 3 × (9·256·256 + 512)                                             = 1,771,008
     # neck: lateral 256·128 + 256; top 6 × (9·256·256 + 512); up 4·256·128 + 256;
     #       fuse 6 × (9·256·256 + 512)                                                 = 7,248,384
-    # head: shared 9·256·64 + 64 + 128; five branches (9·64·64 + 64 + 128 + 9·64·k + k)
-    #       for k = 3 (heatmap), 2, 1, 3, 2                                            =   339,275
+    # anchor head on 256 channels, 2 rotations × 3 classes = 6 anchors per cell:
+    #       cls 256·18 + 18, box 256·42 + 42, direction 256·12 + 12                    =    18,504
     model = build("kitti", CLASS_NAMES)
-    assert sum(p.numel() for p in model.parameters()) == 11_315_563
+    assert model.dense_head == "anchor"
+    assert sum(p.numel() for p in model.parameters()) == 10_994_792
     assert sum(p.numel() for p in model.encoder.parameters()) == 288
     assert sum(p.numel() for p in model.backbone.parameters()) == 3_727_616
     assert sum(p.numel() for p in model.neck.parameters()) == 7_248_384
-    assert sum(p.numel() for p in model.head.parameters()) == 339_275
+    assert sum(p.numel() for p in model.head.parameters()) == 18_504
     assert model.encoder.spatial_shape == [1600, 1408]
-    assert model.head.coder.feature_map_size == (200, 176)
+    assert model.head.feature_map_size == (200, 176)
+    # the dataset's 0.1 m voxel height: OpenPCDet's z_offset = -3 + 0.1 / 2
+    assert model.encoder.z_reference == pytest.approx(-2.95)
+
+
+def _upstream_keys(shared_dir: Path) -> dict:
+    path = shared_dir / "fixtures" / "upstream_keys" / "openpcdet_pillarnet_kitti.json"
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def test_kitti_keys_and_shapes_equal_openpcdet(shared_dir: Path) -> None:
+    upstream = _upstream_keys(shared_dir)
+    model = build("kitti", CLASS_NAMES)
+    key_map = openpcdet_key_map(model)
+    state = model.state_dict()
+    assert len(set(key_map.values())) == len(key_map)  # one-to-one
+    expected = {k: v for k, v in upstream["keys"].items() if k not in OPENPCDET_ONLY_KEYS}
+    assert set(key_map.values()) == set(expected)
+    for ours, theirs in key_map.items():
+        assert list(state[ours].shape) == expected[theirs], (ours, theirs)
+    assert sum(p.numel() for p in model.parameters()) == upstream["source"]["num_parameters"]
+    # the sparse-conv weights are in spconv 2's KRSC layout on both sides
+    for theirs, layouts in upstream["source"]["sparse_conv_weight_keys"].items():
+        ours = next(k for k, v in key_map.items() if v == theirs)
+        assert list(state[ours].shape) == layouts["spconv2"]
+
+
+def test_vfe_columns_map_to_openpcdet_feature_order() -> None:
+    """OpenPCDet's DynamicPillarVFESimple2D concatenates [centre offsets, x, y, z, i]; ours
+    [x, y, z, i, centre offsets]: a weight in its column order, permuted, gives our features."""
+    encoder = build("kitti", CLASS_NAMES).encoder
+    columns = openpcdet_vfe_columns(
+        use_absolute_xyz=True, use_cluster_xyz=False, with_distance=False
+    )
+    assert columns == [3, 4, 5, 6, 0, 1, 2]
+    points = torch.tensor([[10.03, -5.01, -1.2, 0.5], [10.04, -5.03, 0.3, 0.1]])
+    centre = torch.tensor([10.025, -5.025, encoder.z_reference])  # pillar (200, 699)
+    theirs_features = torch.cat([points[:, :3] - centre, points], dim=1)
+    theirs_weight = torch.randn(32, 7)
+    ours_features = torch.cat([points, points[:, :3] - centre], dim=1)
+    torch.testing.assert_close(
+        ours_features @ theirs_weight[:, columns].T, theirs_features @ theirs_weight.T
+    )
+    with pytest.raises(ValueError, match="cluster"):
+        openpcdet_vfe_columns(use_absolute_xyz=True, use_cluster_xyz=True, with_distance=False)
+
+
+def test_kitti_anchor_head_trains_and_decodes_on_a_small_grid() -> None:
+    torch.manual_seed(0)
+    small = {
+        "point_cloud_range": [0.0, -6.4, -3.0, 12.8, 6.4, 1.0],
+        "backbone_channels": [8, 8, 16, 16],
+        "dense_channels": 16,
+        "neck_num_filters": [16, 16],
+        "neck_upsample_filters": [8, 8],
+        "neck_layer_nums": [1, 1],
+    }
+    frames = toy_frames(2, seed=4, class_names=CLASS_NAMES)
+    for f in frames:
+        f.points = f.points[(f.points[:, 0] < 12.8) & (abs(f.points[:, 1]) < 6.4)]
+    frames[1].points = frames[1].points[:0]
+    batch = collate(frames, image_size=None)
+    model = detector_spec().create("kitti", CLASS_NAMES, **small).train()
+    assert model.head.feature_map_size == (32, 32)
+    out = model(batch)
+    assert set(out.losses) == {"loss_cls", "loss_box", "loss_dir"}
+    sum(out.losses.values()).backward()
+    assert all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)
+    assert len(out.detections) == 2 and len(out.detections[1]) == 0  # the empty cloud
+    model.eval()
+    with torch.no_grad():
+        out = model(batch)
+    assert len(out.detections[1]) == 0 and all(d.boxes.shape[1] == 7 for d in out.detections)
+    with pytest.raises(ValueError, match="stride 8"):
+        build("kitti", CLASS_NAMES, head={"feature_map_stride": 4})
+    with pytest.raises(ValueError, match="decode table goes with the centre head"):
+        build("kitti", CLASS_NAMES, **small, decode={"score_threshold": 0.2})
 
 
 def _reference_pillar_features(encoder: DynamicPillarEncoder, points: list[torch.Tensor]) -> dict:

@@ -23,17 +23,71 @@ import torch
 from torch import nn
 
 from cod_core.detector import Detector3DOutput
-from cod_core.structures import Batch
+from cod_core.structures import Batch, Detections3D
 from cod_detectors.models.anchor_head import AnchorHeadSingle, anchor_configs_for
 from cod_detectors.ops.voxelize import batch_hard_voxelize, grid_size
 
-__all__ = ["AnchorDetector3D"]
+__all__ = ["AnchorDetector3D", "anchor_detector_output", "build_anchor_head"]
 
 
 def _require(config: Mapping[str, Any], key: str, model: str) -> Any:
     if key not in config:
         raise ValueError(f"{model} config lacks {key!r}; it has {sorted(config)}")
     return config[key]
+
+
+def build_anchor_head(
+    head_config: Mapping[str, Any],
+    *,
+    input_channels: int,
+    class_names: Sequence[str],
+    point_cloud_range: Sequence[float],
+    grid_size: Sequence[int],
+    model: str,
+) -> AnchorHeadSingle:
+    """An :class:`AnchorHeadSingle` from a preset's ``head`` table (``feature_map_stride``,
+    ``anchors`` per class and the head's options) on the BEV grid ``grid_size`` ``(gx, gy, ...)``
+    cells, its map ``ceil(gy / stride) x ceil(gx / stride)``."""
+    head_cfg = dict(head_config)
+    stride = int(_require(head_cfg, "feature_map_stride", model))
+    head_cfg.pop("feature_map_stride")
+    anchors = _require(head_cfg, "anchors", model)
+    head_cfg.pop("anchors")
+    gx, gy = int(grid_size[0]), int(grid_size[1])
+    return AnchorHeadSingle(
+        input_channels=input_channels,
+        class_names=class_names,
+        anchor_configs=anchor_configs_for(class_names, anchors),
+        point_cloud_range=point_cloud_range,
+        feature_map_size=(math.ceil(gy / stride), math.ceil(gx / stride)),
+        **head_cfg,
+    )
+
+
+def anchor_detector_output(
+    head: AnchorHeadSingle,
+    bev: torch.Tensor,
+    targets: Sequence[Any] | None,
+    has_points: Sequence[bool] | None = None,
+) -> Detector3DOutput:
+    """Run ``head`` on BEV features ``(B, C, H, W)``: losses when ``targets`` are given (train
+    and eval mode), detections always; a sample with ``has_points[i]`` False gets none."""
+    preds = head(bev)
+    losses: dict[str, torch.Tensor] = {}
+    device = bev.device
+    if targets is not None:
+        losses = head.loss(
+            preds,
+            [torch.as_tensor(t.boxes3d).to(device) for t in targets],
+            [torch.as_tensor(t.labels).to(device) for t in targets],
+        )
+    detections = head.predict(preds)
+    if has_points is not None:
+        detections = [
+            det if present else Detections3D.empty(device=device)
+            for det, present in zip(detections, has_points)
+        ]
+    return Detector3DOutput(losses=losses, detections=detections)
 
 
 class AnchorDetector3D(nn.Module, abc.ABC):
@@ -60,17 +114,13 @@ class AnchorDetector3D(nn.Module, abc.ABC):
 
     def build_head(self, input_channels: int) -> AnchorHeadSingle:
         """The anchor head from the ``head`` table, on the BEV grid at ``feature_map_stride``."""
-        head_cfg = dict(_require(self.config, "head", self.model_name))
-        stride = int(head_cfg.pop("feature_map_stride"))
-        anchors = head_cfg.pop("anchors")
-        gx, gy = self.grid_size[0], self.grid_size[1]
-        return AnchorHeadSingle(
+        return build_anchor_head(
+            _require(self.config, "head", self.model_name),
             input_channels=input_channels,
             class_names=self.class_names,
-            anchor_configs=anchor_configs_for(self.class_names, anchors),
             point_cloud_range=self.point_cloud_range,
-            feature_map_size=(math.ceil(gy / stride), math.ceil(gx / stride)),
-            **head_cfg,
+            grid_size=self.grid_size,
+            model=self.model_name,
         )
 
     @abc.abstractmethod

@@ -5,8 +5,9 @@ Points ``(N_i, 4)`` (x, y, z, intensity, LiDAR frame) are binned into BEV pillar
 of it). Points outside the range are dropped. Each point gets the features
 
 - its absolute ``x, y, z, intensity`` (``use_absolute_xyz``; else intensity only),
-- its offset from the pillar's geometric centre ``(x - xc, y - yc, z - zc)`` with ``zc`` the
-  middle of the z range,
+- its offset from the pillar's centre ``(x - xc, y - yc, z - zc)``, ``zc`` the z reference:
+  ``z_min + vz / 2`` when ``voxel_size`` has a third value ``vz`` (OpenPCDet's
+  ``DynamicPillarVFESimple2D`` with the dataset's voxel height), else the middle of the z range,
 - optionally its offset from the mean of its pillar's points (``use_cluster_xyz``),
 - optionally its range ``‖(x, y, z)‖`` (``with_distance``),
 
@@ -61,7 +62,8 @@ class DynamicPillarEncoder(nn.Module):
     """Dynamic pillar feature encoder (see the module docstring).
 
     Args:
-        voxel_size: ``(vx, vy)`` or ``(vx, vy, vz)`` metres; ``vz`` is ignored.
+        voxel_size: ``(vx, vy)`` or ``(vx, vy, vz)`` metres; ``vz`` only sets the z reference
+            of the centre offsets (a pillar always spans the whole z range).
         point_cloud_range: ``(x_min, y_min, z_min, x_max, y_max, z_max)``.
         in_channels: point columns (4: x, y, z, intensity).
         num_filters: PFN widths; PillarNet uses ``(32,)``.
@@ -90,6 +92,8 @@ class DynamicPillarEncoder(nn.Module):
             raise ValueError("DynamicPillarEncoder: num_filters needs at least one width")
         self.point_cloud_range = prange
         self.voxel_size = [float(voxel_size[0]), float(voxel_size[1]), prange[5] - prange[2]]
+        vz = float(voxel_size[2]) if len(voxel_size) > 2 else self.voxel_size[2]
+        self.z_reference = prange[2] + vz / 2
         gx, gy, _ = grid_size(self.voxel_size, prange)
         self.grid_size = (gx, gy)
         self.in_channels = int(in_channels)
@@ -126,13 +130,13 @@ class DynamicPillarEncoder(nn.Module):
         num_pillars = int(voxel_coords.shape[0])
         xyz = pts[:, :3]
         cell = voxel_coords[inverse].to(xyz.dtype)  # (N, 4) [b, z, y, x]
-        x_min, y_min, z_min, _, _, z_max = self.point_cloud_range
+        x_min, y_min = self.point_cloud_range[:2]
         vx, vy = self.voxel_size[:2]
         center = torch.stack(
             [
                 (cell[:, 3] + 0.5) * vx + x_min,
                 (cell[:, 2] + 0.5) * vy + y_min,
-                torch.full_like(cell[:, 0], (z_min + z_max) / 2),
+                torch.full_like(cell[:, 0], self.z_reference),
             ],
             dim=1,
         )

@@ -1,9 +1,11 @@
-"""PillarNet: dynamic pillars, a sparse 2D backbone, a two-scale BEV neck and a centre head.
+"""PillarNet: dynamic pillars, a sparse 2D backbone, a two-scale BEV neck, an anchor or centre head.
 
-points → :class:`DynamicPillarEncoder` (every point, pillars of ``voxel_size[:2]``, z ignored)
-→ :class:`PillarSparseBackbone2d` (stride-8 sparse map + stride-16 dense map) →
-:class:`PillarNetNeck` → :class:`CenterHead` at stride 8. LiDAR frame throughout; BEV rows run
-along y and columns along x from ``point_cloud_range``'s minimum corner.
+points → :class:`DynamicPillarEncoder` (every point, pillars of ``voxel_size[:2]``) →
+:class:`PillarSparseBackbone2d` (stride-8 sparse map + stride-16 dense map) →
+:class:`PillarNetNeck` → at stride 8 either :class:`AnchorHeadSingle` (``dense_head =
+"anchor"``: the ``kitti`` preset, OpenPCDet's ``kitti_models/pillarnet.yaml``) or
+:class:`CenterHead` (``dense_head = "center"``: the ``tiny`` preset). LiDAR frame throughout;
+BEV rows run along y and columns along x from ``point_cloud_range``'s minimum corner.
 
 Losses are computed whenever the batch carries targets (train and eval mode); detections are
 always produced (decoded, after the head's peak extraction / NMS, detached).
@@ -18,16 +20,21 @@ from typing import Any
 import torch
 from torch import nn
 
+from cod_core.detector import Detector3DOutput
 from cod_core.plugins.specs import DetectorSpec
 from cod_core.presets import record_preset
+from cod_core.structures.batch import Batch
+from cod_detectors.models.anchor_detector import anchor_detector_output, build_anchor_head
+from cod_detectors.models.anchor_head import AnchorHeadSingle
 from cod_detectors.models.center_detector import CenterDetector3D
 from cod_detectors.models.center_head import (
     CenterDecodeConfig,
     CenterHead,
+    center_detector_output,
     set_batch_norm_momentum,
 )
 from cod_detectors.models.dynamic_pillar_encoder import DynamicPillarEncoder
-from cod_detectors.models.preset_config import preset_config
+from cod_detectors.models.preset_config import ANCHOR_TABLES, preset_config
 from cod_detectors.models.sparse_backbone2d import PillarSparseBackbone2d, dense_conv_block
 from cod_detectors.ops.center_coder import CenterBoxCoder
 from cod_detectors.presets import load_presets
@@ -78,19 +85,30 @@ class PillarNetNeck(nn.Module):
         return self.fuse(up)
 
 
+DENSE_HEADS = ("anchor", "center")
+
+
 class PillarNet(CenterDetector3D):
     """PillarNet; every constructor option is a preset key (``presets/pillarnet.toml``).
+
+    It keeps the centre detectors' input checks and their contract that a sample without any
+    point in range gets no detections, with either head.
 
     Args:
         class_names: names of the heatmap channels.
         point_cloud_range: ``(x_min, y_min, z_min, x_max, y_max, z_max)`` metres.
-        voxel_size: pillar ``(vx, vy)`` (a third value is ignored).
+        voxel_size: pillar ``(vx, vy)``; a third value ``vz`` puts the z reference of the
+            points' centre offsets at ``z_min + vz / 2`` (OpenPCDet's), by default the middle
+            of the z range.
         encoder: :class:`DynamicPillarEncoder` options (``num_filters``, ``use_absolute_xyz``,
             ``use_cluster_xyz``, ``with_distance``).
         backbone_channels: ``(c1, c2, c3, c4)`` of the sparse backbone; ``dense_channels`` c5.
         neck_layer_nums / neck_num_filters / neck_upsample_filters: :class:`PillarNetNeck`.
-        head / decode: :class:`CenterHead` and :class:`CenterDecodeConfig` options; the head
-            runs at stride 8.
+        dense_head: ``"anchor"`` or ``"center"``.
+        head: for ``"anchor"``, the anchor head table (``feature_map_stride`` 8, ``anchors``
+            per class, :class:`AnchorHeadSingle` options); for ``"center"``, the
+            :class:`CenterHead` options. The head runs at stride 8.
+        decode: :class:`CenterDecodeConfig` options (centre head only).
         bn_momentum: if given, the running-statistics momentum of every BatchNorm layer
             (the published plan keeps its own: 0.01 in the backbones, 0.1 in the head).
     """
@@ -112,10 +130,21 @@ class PillarNet(CenterDetector3D):
         neck_num_filters: Sequence[int],
         neck_upsample_filters: Sequence[int],
         head: Mapping[str, Any],
-        decode: Mapping[str, Any],
+        decode: Mapping[str, Any] | None = None,
+        dense_head: str = "center",
         bn_momentum: float | None = None,
     ) -> None:
         super().__init__()
+        if dense_head not in DENSE_HEADS:
+            raise ValueError(
+                f"PillarNet: dense_head must be one of {DENSE_HEADS}, got {dense_head!r}"
+            )
+        if (decode is None) != (dense_head == "anchor"):
+            raise ValueError(
+                "PillarNet: a decode table goes with the centre head only"
+                f" (dense_head {dense_head!r}, decode {'given' if decode else 'missing'})"
+            )
+        self.dense_head = dense_head
         self.class_names = tuple(class_names)
         if not self.class_names:
             raise ValueError("PillarNet: class_names must not be empty")
@@ -135,19 +164,44 @@ class PillarNet(CenterDetector3D):
             num_filters=neck_num_filters,
             upsample_filters=neck_upsample_filters,
         )
-        coder = CenterBoxCoder(
-            point_cloud_range=self.point_cloud_range,
-            voxel_size=self.encoder.voxel_size,
-            feature_map_stride=self.feature_map_stride,
-        )
-        self.head = CenterHead(
-            in_channels=self.neck.out_channels,
-            num_classes=len(self.class_names),
-            coder=coder,
-            decode=CenterDecodeConfig(**decode),
-            **head,
-        )
+        self.head: CenterHead | AnchorHeadSingle
+        if dense_head == "anchor":
+            stride = int(head.get("feature_map_stride", self.feature_map_stride))
+            if stride != self.feature_map_stride:
+                raise ValueError(
+                    f"PillarNet: the neck's map is at stride {self.feature_map_stride}; the anchor"
+                    f" head's feature_map_stride is {stride}"
+                )
+            self.head = build_anchor_head(
+                head,
+                input_channels=self.neck.out_channels,
+                class_names=self.class_names,
+                point_cloud_range=self.point_cloud_range,
+                grid_size=self.encoder.grid_size,
+                model=self.model_name,
+            )
+        else:
+            coder = CenterBoxCoder(
+                point_cloud_range=self.point_cloud_range,
+                voxel_size=self.encoder.voxel_size,
+                feature_map_stride=self.feature_map_stride,
+            )
+            self.head = CenterHead(
+                in_channels=self.neck.out_channels,
+                num_classes=len(self.class_names),
+                coder=coder,
+                decode=CenterDecodeConfig(**(decode or {})),
+                **head,
+            )
         set_batch_norm_momentum(self, bn_momentum)
+
+    def forward(self, batch: Batch) -> Detector3DOutput:
+        device = self.neck.fuse[0][0].weight.device
+        points = [self._check_points(p, i).to(device) for i, p in enumerate(batch.points)]
+        features, occupied = self.bev_features(points)
+        if self.dense_head == "anchor":
+            return anchor_detector_output(self.head, features, batch.targets, occupied)
+        return center_detector_output(self.head, features, batch.targets, occupied)
 
     def bev_features(self, points: Sequence[torch.Tensor]) -> tuple[torch.Tensor, list[bool]]:
         """B clouds ``(N_i, 4)`` → BEV features ``(B, C, H / 8, W / 8)`` and, per sample,
@@ -160,7 +214,7 @@ class PillarNet(CenterDetector3D):
 
 def build(preset: str, class_names: Sequence[str], **overrides: Any) -> PillarNet:
     """PillarNet from the named preset of ``presets/pillarnet.toml`` and overrides."""
-    config = preset_config(NAME, preset, overrides)
+    config = preset_config(NAME, preset, overrides, open_tables=ANCHOR_TABLES)
     try:
         model = PillarNet(class_names=class_names, **config)
     except TypeError as exc:
@@ -171,7 +225,7 @@ def build(preset: str, class_names: Sequence[str], **overrides: Any) -> PillarNe
 def detector_spec() -> DetectorSpec:
     return DetectorSpec(
         name=NAME,
-        description="PillarNet: dynamic pillars, sparse 2D backbone, two-scale BEV neck, centre head",
+        description="PillarNet: dynamic pillars, sparse 2D backbone, two-scale BEV neck, anchor (kitti) or centre (tiny) head",
         presets=load_presets(NAME),
         build=build,
     )
