@@ -146,13 +146,5 @@ class AnchorDetector3D(nn.Module, abc.ABC):
             self.max_voxels[self.training],
         )
         bev = self.bev_features(voxels, coords, num_points, len(points))
-        preds = self.head(bev)
-        losses: dict[str, torch.Tensor] = {}
         targets = batch.complete_targets(self.model_name)  # raises when only some are labelled
-        if targets is not None:
-            losses = self.head.loss(
-                preds,
-                [torch.as_tensor(t.boxes3d).to(device) for t in targets],
-                [torch.as_tensor(t.labels).to(device) for t in targets],
-            )
-        return Detector3DOutput(losses=losses, detections=self.head.predict(preds))
+        return anchor_detector_output(self.head, bev, targets)
