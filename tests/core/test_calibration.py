@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -232,13 +233,15 @@ def test_good_dair_calibration_still_reads(tmp_path: Path) -> None:
     np.testing.assert_allclose(calib.rect_to_velo @ calib.velo_to_rect, np.eye(4), atol=1e-12)
 
 
-@pytest.mark.parametrize("kind", ["directory", "loop", "dangling"])
+@pytest.mark.parametrize("kind", ["directory", "loop", "dangling", "fifo"])
 def test_calibration_path_that_is_not_a_file(tmp_path: Path, kind: str) -> None:
     path = tmp_path / "000042.txt"
     if kind == "directory":
         path.mkdir()
     elif kind == "loop":
         path.symlink_to(path)
+    elif kind == "fifo":
+        os.mkfifo(path)  # reading it would wait forever
     else:
         path.symlink_to(tmp_path / "missing.txt")
     with pytest.raises(CodInputError) as info:

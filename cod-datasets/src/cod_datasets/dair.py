@@ -51,7 +51,13 @@ from cod_core.geometry import (
 )
 from cod_core.structures import Annotations, Frame
 from cod_datasets.augmentation import AugmentationConfig
-from cod_datasets.fileio import dataset_root, image_size_from_header, read_image_rgb
+from cod_datasets.fileio import (
+    dataset_root,
+    image_size_from_header,
+    read_file_text,
+    read_id_list,
+    read_image_rgb,
+)
 from cod_datasets.frame_sequence import FrameSequence
 from cod_datasets.labels import DEFAULT_CLASSES, class_labels
 from cod_datasets.pcd import read_pcd
@@ -79,23 +85,58 @@ _CANONICAL = {name.lower(): name for name in DAIR_CLASSES}
 
 
 def _read_json(path: Path, what: str) -> Any:
-    if not path.is_file():
-        raise CodInputError(f"{what} file not found", path=path)
+    """A JSON file; a key given twice in one object is an error (``json`` keeps the last)."""
+    text = read_file_text(path, what)
+
+    def unique(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key, value in pairs:
+            if key in out:
+                raise CodInputError(f"key {key!r} given twice in one object", path=path)
+            out[key] = value
+        return out
+
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        return json.loads(text, object_pairs_hook=unique)
+    except json.JSONDecodeError as exc:
         raise CodInputError(f"not valid JSON ({exc})", path=path) from None
 
 
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
 def _number(value: Any, *, key: str, path: Path, index: int) -> float:
+    """``value`` as a float that is finite and fits float32 (boxes are stored as float32)."""
     try:
         out = float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise CodInputError(
             f"object {index}: {key} is not a number ({value!r})", path=path
         ) from None
     if not np.isfinite(out):
         raise CodInputError(f"object {index}: {key} is NaN or infinite", path=path)
+    if abs(out) > _FLOAT32_MAX:
+        raise CodInputError(
+            f"object {index}: {key} ({out:.3g}) is too large for float32", path=path
+        )
+    return out
+
+
+def _split_lists(path: Path) -> dict[str, set[str]]:
+    """``split_data.json``: an object mapping each split name to a list of frame ids."""
+    splits = _read_json(path, "split")
+    if not isinstance(splits, dict):
+        raise CodInputError(
+            f"expected a JSON object of split name -> list of frame ids, got {type(splits).__name__}",
+            path=path,
+        )
+    out = {}
+    for name, ids in splits.items():
+        if not isinstance(ids, list) or not all(isinstance(i, (str, int)) for i in ids):
+            raise CodInputError(
+                f"split {name!r} is not a list of frame ids (got {type(ids).__name__})", path=path
+            )
+        out[name] = {str(i) for i in ids}
     return out
 
 
@@ -189,7 +230,7 @@ class DairV2XIDataset(FrameSequence):
 
     def _read_index(self) -> dict[str, dict[str, str]]:
         info_path = self.root / "data_info.json"
-        if not info_path.is_file():
+        if not os.path.lexists(info_path):
             velodyne = self.root / "velodyne"
             if not velodyne.is_dir():
                 raise CodInputError("neither data_info.json nor a velodyne folder", path=self.root)
@@ -209,20 +250,15 @@ class DairV2XIDataset(FrameSequence):
         listing = self.root / "ImageSets" / f"{self.split}.txt"
         if self.split == "all":
             return ids
-        if split_json.is_file():
-            splits = _read_json(split_json, "split")
+        if os.path.lexists(split_json):
+            splits = _split_lists(split_json)
             if self.split not in splits:
                 raise CodInputError(
                     f"no split {self.split!r} (has: {', '.join(sorted(splits))})", path=split_json
                 )
-            wanted = {str(i) for i in splits[self.split]}
-            return [i for i in ids if i in wanted]
-        if listing.is_file():
-            wanted = {
-                line.strip()
-                for line in listing.read_text(encoding="utf-8").splitlines()
-                if line.strip()
-            }
+            return [i for i in ids if i in splits[self.split]]
+        if os.path.lexists(listing):
+            wanted = set(read_id_list(listing))
             return [i for i in ids if i in wanted]
         return ids
 
@@ -271,7 +307,7 @@ class DairV2XIDataset(FrameSequence):
         }
         calib = self._calibration(paths, size)
         annotations = None
-        if paths["label"].is_file() or self.split != "test":
+        if os.path.lexists(paths["label"]) or self.split != "test":
             annotations, meta["source_types"], meta["boxes2d_known"] = self._annotations(
                 paths["label"], calib, size
             )
@@ -295,8 +331,8 @@ class DairV2XIDataset(FrameSequence):
         """
         if (
             self.lidar_only
-            and not paths["intrinsic"].is_file()
-            and not paths["extrinsic"].is_file()
+            and not os.path.lexists(paths["intrinsic"])
+            and not os.path.lexists(paths["extrinsic"])
         ):
             return None
         return Calibration.from_dair_json(
@@ -305,10 +341,10 @@ class DairV2XIDataset(FrameSequence):
 
     def load_annotations(self, frame_id: str) -> Annotations | None:
         paths = self.paths(frame_id)
-        if not paths["label"].is_file() and self.split == "test":
+        if not os.path.lexists(paths["label"]) and self.split == "test":
             return None
         size = image_size_from_header(paths["image"]) if paths["image"].is_file() else None
-        has_calib = paths["intrinsic"].is_file() and paths["extrinsic"].is_file()
+        has_calib = os.path.lexists(paths["intrinsic"]) and os.path.lexists(paths["extrinsic"])
         calib = (
             Calibration.from_dair_json(
                 intrinsic_path=paths["intrinsic"], extrinsic_path=paths["extrinsic"]

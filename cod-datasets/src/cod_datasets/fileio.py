@@ -6,9 +6,14 @@ problem) for bad input, never a traceback from deep inside numpy or OpenCV.
 
 from __future__ import annotations
 
+import errno
 import os
+import stat
 import struct
+import sys
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
@@ -26,6 +31,61 @@ def dataset_root(root: str | os.PathLike[str]) -> Path:
     if not path.is_dir():
         raise CodInputError("dataset root not found", path=path)
     return path
+
+
+def regular_file(path: str | os.PathLike[str], what: str) -> Path:
+    """``path`` as a Path when it is a regular file (a symbolic link to one is fine).
+
+    Raises:
+        CodInputError: one line naming the file: not found, a dangling symbolic link, a
+            symbolic link loop, a directory, a FIFO/socket/device (never opened: reading a FIFO
+            would hang), or not readable.
+    """
+    path = Path(path)
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        if path.is_symlink():
+            raise CodInputError(f"{what} file is a dangling symbolic link", path=path) from None
+        raise CodInputError(f"{what} file not found", path=path) from None
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise CodInputError(f"{what} file is a symbolic link loop", path=path) from None
+        raise CodInputError(f"{what} file unreadable ({exc.strerror})", path=path) from None
+    if stat.S_ISDIR(mode):
+        raise CodInputError(f"{what} path is a directory, not a file", path=path)
+    if not stat.S_ISREG(mode):
+        raise CodInputError(
+            f"{what} path is not a regular file (FIFO, socket or device)", path=path
+        )
+    return path
+
+
+def read_file_bytes(path: str | os.PathLike[str], what: str) -> bytes:
+    """The bytes of the regular file ``path`` (:func:`regular_file`), one-line errors only."""
+    path = regular_file(path, what)
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise CodInputError(f"{what} file unreadable ({exc.strerror})", path=path) from None
+
+
+def read_file_text(path: str | os.PathLike[str], what: str) -> str:
+    """The UTF-8 text of the regular file ``path``; a UTF-8 byte-order mark is dropped."""
+    raw = read_file_bytes(path, what)
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise CodInputError(
+            f"{what} file is not UTF-8 text (byte {exc.start}: {raw[exc.start : exc.start + 1]!r})",
+            path=path,
+        ) from None
+
+
+def read_id_list(path: str | os.PathLike[str]) -> list[str]:
+    """Frame ids of a split list (``ImageSets/{split}.txt``): one per line, blank lines skipped."""
+    text = read_file_text(path, "split list")
+    return [line.strip() for line in text.splitlines() if line.strip()]
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes | memoryview | np.ndarray) -> None:
@@ -51,8 +111,23 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
 def check_points(points: np.ndarray, path: str | os.PathLike[str]) -> np.ndarray:
-    """``points (N, 4)`` as float32, or :class:`CodInputError` when a coordinate is NaN or infinite."""
+    """``points (N, 4)`` as float32, or :class:`CodInputError` when a coordinate is NaN or infinite.
+
+    Wider input (float64) is checked *after* the cast: a value finite in float64 but too large
+    for float32 (1e300) is reported as such, never turned into ``inf``.
+    """
+    points = np.asarray(points)
+    if points.dtype != np.float32:
+        wide = np.abs(points[np.isfinite(points)])
+        if wide.size and float(wide.max()) > _FLOAT32_MAX:
+            raise CodInputError(
+                f"a value ({float(wide.max()):.3g}) is too large for float32", path=path
+            )
+        points = points.astype(np.float32)
     bad = ~np.isfinite(points[:, :3]).all(axis=1)
     if bad.any():
         first = int(np.flatnonzero(bad)[0])
@@ -62,7 +137,7 @@ def check_points(points: np.ndarray, path: str | os.PathLike[str]) -> np.ndarray
         )
     if not np.isfinite(points[:, 3]).all():
         raise CodInputError("intensity holds NaN or infinite values", path=path)
-    return points.astype(np.float32, copy=False)
+    return points
 
 
 def read_velodyne_bin(path: str | os.PathLike[str]) -> np.ndarray:
@@ -72,10 +147,7 @@ def read_velodyne_bin(path: str | os.PathLike[str]) -> np.ndarray:
         (N, 4) float32 in the LiDAR frame; an empty file gives a (0, 4) array.
     """
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise CodInputError("point cloud file not found", path=path) from None
+    raw = read_file_bytes(path, "point cloud")
     if len(raw) % 16:
         raise CodInputError(
             f"size {len(raw)} bytes is not a multiple of 16 (4 float32 per point: x, y, z, intensity)",
@@ -85,24 +157,52 @@ def read_velodyne_bin(path: str | os.PathLike[str]) -> np.ndarray:
     return check_points(points, path).copy()
 
 
+@contextmanager
+def native_stderr_captured() -> Iterator[list[str]]:
+    """Catch what C libraries (libpng, libjpeg inside OpenCV) print to file descriptor 2.
+
+    Yields a list that holds the captured lines once the block ends; nothing reaches the
+    terminal. The descriptor is process-wide: another thread's output in the same moment is
+    caught too (and kept in the list).
+    """
+    lines: list[str] = []
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no usable descriptor 2 (embedded interpreters)
+        yield lines
+        return
+    with tempfile.TemporaryFile() as sink:
+        os.dup2(sink.fileno(), 2)
+        try:
+            yield lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            sink.seek(0)
+            text = sink.read().decode("utf-8", errors="replace")
+            lines.extend(line for line in text.splitlines() if line.strip())
+
+
 def read_image_rgb(path: str | os.PathLike[str]) -> np.ndarray:
-    """An image file as (H, W, 3) uint8 RGB."""
+    """An image file as (H, W, 3) uint8 RGB; the decoder's own messages (libpng warnings) are
+    not printed, and a decoder error is part of the one-line :class:`CodInputError`."""
     path = Path(path)
-    if not path.is_file():
-        raise CodInputError("image file not found", path=path)
-    data = np.fromfile(path, dtype=np.uint8)
-    image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+    data = np.frombuffer(read_file_bytes(path, "image"), dtype=np.uint8)
+    with native_stderr_captured() as chatter:
+        image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
     if image is None:
-        raise CodInputError("not a readable image (PNG/JPEG)", path=path)
+        detail = f" ({chatter[0].strip()[:100]})" if chatter else ""
+        raise CodInputError(f"not a readable image (PNG/JPEG){detail}", path=path)
     return np.ascontiguousarray(image[..., ::-1])
 
 
 def image_size_from_header(path: str | os.PathLike[str]) -> tuple[int, int] | None:
     """``(height, width)`` of a PNG or JPEG read from its header only, or None if unknown."""
     try:
-        with open(path, "rb") as handle:
+        with open(regular_file(path, "image"), "rb") as handle:
             head = handle.read(64 * 1024)
-    except OSError:
+    except (OSError, CodInputError):
         return None
     if head[:8] == b"\x89PNG\r\n\x1a\n" and len(head) >= 24:
         width, height = struct.unpack(">II", head[16:24])

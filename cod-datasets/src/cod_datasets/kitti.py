@@ -25,8 +25,10 @@ from cod_datasets.augmentation import AugmentationConfig
 from cod_datasets.fileio import (
     dataset_root,
     image_size_from_header,
+    read_id_list,
     read_image_rgb,
     read_velodyne_bin,
+    regular_file,
 )
 from cod_datasets.frame_sequence import FrameSequence
 from cod_datasets.labels import DEFAULT_CLASSES, annotations_from_rows, read_kitti_label
@@ -51,12 +53,8 @@ def read_split_ids(root: Path, split: str, folder: Path) -> list[str]:
     ``all`` is every frame of the folder, whatever ImageSets lists.
     """
     listing = root / "ImageSets" / f"{split}.txt"
-    if split != "all" and listing.is_file():
-        return [
-            line.strip()
-            for line in listing.read_text(encoding="utf-8").splitlines()
-            if line.strip()
-        ]
+    if split != "all" and os.path.lexists(listing):
+        return read_id_list(listing)
     if split != "all" and (root / "ImageSets").is_dir():
         known = sorted(p.stem for p in (root / "ImageSets").glob("*.txt"))
         raise CodInputError(
@@ -129,11 +127,13 @@ class KittiDataset(FrameSequence):
         else:
             image = read_image_rgb(paths["image"])
             size = image.shape[:2]
-        calib = Calibration.from_kitti_file(paths["calib"], image_size=size)
+        calib = Calibration.from_kitti_file(
+            regular_file(paths["calib"], "calibration"), image_size=size
+        )
         annotations = None
         if self.with_labels:
             annotations = annotations_from_rows(
-                read_kitti_label(paths["label"]), calib, self.class_names
+                read_kitti_label(regular_file(paths["label"], "label")), calib, self.class_names
             )
         meta: dict[str, Any] = {
             "dataset": "kitti",
@@ -153,8 +153,9 @@ class KittiDataset(FrameSequence):
         if not self.with_labels:
             return None
         paths = self.paths(frame_id)
-        calib = Calibration.from_kitti_file(paths["calib"])
-        return annotations_from_rows(read_kitti_label(paths["label"]), calib, self.class_names)
+        calib = Calibration.from_kitti_file(regular_file(paths["calib"], "calibration"))
+        label = read_kitti_label(regular_file(paths["label"], "label"))
+        return annotations_from_rows(label, calib, self.class_names)
 
 
 def build_kitti(root: str | os.PathLike[str], split: str = "train", **options: Any) -> KittiDataset:

@@ -13,6 +13,8 @@ and to the image through ``P2``.
 from __future__ import annotations
 
 import json
+import os
+import stat
 from dataclasses import dataclass, field, replace
 from os import PathLike
 from pathlib import Path
@@ -151,6 +153,7 @@ class Calibration:
     ) -> Calibration:
         """Read a KITTI calibration file. Raises :class:`CodInputError` naming the file and key."""
         path = Path(path)
+        _refuse_special_file(path)
         try:
             text = path.read_text(encoding="utf-8")
         except FileNotFoundError:
@@ -257,6 +260,7 @@ class Calibration:
 
 
 def _read_json(path: str | PathLike[str]) -> dict[str, Any]:
+    _refuse_special_file(path)
     try:
         with open(path, encoding="utf-8") as handle:
             data = json.load(handle, object_pairs_hook=lambda pairs: _unique_pairs(pairs, path))
@@ -276,6 +280,19 @@ def _os_problem(what: str, exc: OSError) -> str:
     if isinstance(exc, IsADirectoryError):
         return f"{what} path is a directory, not a file"
     return f"{what} file unreadable ({exc.strerror or type(exc).__name__})"
+
+
+def _refuse_special_file(path: str | PathLike[str]) -> None:
+    """A FIFO, socket or device in place of a calibration file is an error (reading a FIFO
+    would wait forever); a missing path or a directory is left to ``open`` to report."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return
+    if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+        raise CodInputError(
+            "calibration path is not a regular file (FIFO, socket or device)", path=path
+        )
 
 
 def rotation_from_angles(angles: np.ndarray) -> np.ndarray:
