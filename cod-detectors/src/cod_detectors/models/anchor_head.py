@@ -23,6 +23,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from cod_core.geometry.nms import multiclass_nms, rotated_nms
 from cod_core.structures import Detections3D
 from cod_detectors.ops.anchors import AnchorConfig, generate_anchors
 from cod_detectors.ops.box_coders import ResidualCoder, apply_direction, direction_targets
@@ -32,7 +33,6 @@ from cod_detectors.ops.losses import (
     weighted_cross_entropy_loss,
     weighted_smooth_l1_loss,
 )
-from cod_detectors.ops.nms import multiclass_nms, rotated_nms
 from cod_detectors.ops.target_assigner import AxisAlignedTargetAssigner
 
 __all__ = ["AnchorHeadSingle", "anchor_configs_for"]

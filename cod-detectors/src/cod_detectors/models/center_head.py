@@ -30,12 +30,12 @@ import torch.nn.functional as F
 from torch import nn
 
 from cod_core.detector import Detector3DOutput
+from cod_core.geometry.nms import rotated_nms
 from cod_core.structures.annotations import Annotations
 from cod_core.structures.detections import Detections3D
 from cod_detectors.ops.center_coder import CODE_SIZE, CenterBoxCoder
 from cod_detectors.ops.heatmap import CenterTargets, assign_center_targets
 from cod_detectors.ops.losses import gaussian_focal_loss
-from cod_detectors.ops.nms import rotated_nms
 
 #: Regression branches and their channels, in code order (see ``center_coder.CODE_NAMES``).
 REGRESSION_HEADS: tuple[tuple[str, int], ...] = (

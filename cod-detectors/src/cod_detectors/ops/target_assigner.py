@@ -1,7 +1,7 @@
 """Anchor target assignment by nearest-BEV IoU with per-class thresholds (SECOND / PointPillars).
 
 Per class, the anchors of that class are compared with the ground-truth boxes of that class
-by the axis-aligned IoU of their nearest-BEV boxes (:func:`~cod_detectors.ops.iou3d.boxes_nearest_bev_iou`):
+by the axis-aligned IoU of their nearest-BEV boxes (:func:`~cod_core.geometry.rotated_iou.boxes_nearest_bev_iou`):
 
 - an anchor whose best IoU reaches ``matched_threshold`` is positive for its best box;
 - every box's best anchor(s) are positive for it too (ties included), unless the box overlaps
@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import torch
 
+from cod_core.geometry.rotated_iou import boxes_nearest_bev_iou
 from cod_detectors.ops.anchors import AnchorConfig
 from cod_detectors.ops.box_coders import ResidualCoder
-from cod_detectors.ops.iou3d import boxes_nearest_bev_iou
 
 __all__ = ["AnchorTargets", "AxisAlignedTargetAssigner"]
 
