@@ -137,8 +137,11 @@ def test_kitti_anchor_head_trains_and_decodes_on_a_small_grid() -> None:
         build("kitti", CLASS_NAMES, **small, decode={"score_threshold": 0.2})
 
 
-def _reference_pillar_features(encoder: DynamicPillarEncoder, points: list[torch.Tensor]) -> dict:
-    """Per pillar (b, y, x): the encoder's single PFN layer applied point by point, then max."""
+def _reference_pillar_features(
+    encoder: DynamicPillarEncoder, points: list[torch.Tensor], *, crop_z: bool = True
+) -> dict:
+    """Per pillar (b, y, x): the encoder's single PFN layer applied point by point, then max
+    (points outside the z range dropped when ``crop_z``)."""
     x_min, y_min, z_min, x_max, y_max, z_max = encoder.point_cloud_range
     vx, vy = encoder.voxel_size[:2]
     layer = encoder.pfn_layers[0]
@@ -146,7 +149,9 @@ def _reference_pillar_features(encoder: DynamicPillarEncoder, points: list[torch
     for b, cloud in enumerate(points):
         for p in cloud:
             x, y, z = float(p[0]), float(p[1]), float(p[2])
-            if not (x_min <= x < x_max and y_min <= y < y_max and z_min <= z < z_max):
+            if not (x_min <= x < x_max and y_min <= y < y_max):
+                continue
+            if crop_z and not z_min <= z < z_max:
                 continue
             ix, iy = int((x - x_min) // vx), int((y - y_min) // vy)
             groups.setdefault((b, iy, ix), []).append(p)
@@ -197,6 +202,30 @@ def test_dynamic_pillar_encoder_matches_reference() -> None:
     assert keys == sorted(keys) and set(keys) == set(reference)
     expected = torch.stack([reference[k] for k in keys])
     torch.testing.assert_close(features, expected, rtol=1e-5, atol=1e-5)
+
+
+def test_encoder_can_keep_points_outside_the_z_range() -> None:
+    """OpenPCDet crops KITTI clouds in x and y only: with keep_points_outside_z_range a point
+    above or below the range still joins its pillar, with its own z in its features."""
+    torch.manual_seed(0)
+    options = {"voxel_size": (0.5, 0.5), "point_cloud_range": (0, -2, -1, 4, 2, 1)}
+    encoder = DynamicPillarEncoder(**options, num_filters=(8,), keep_points_outside_z_range=True)
+    cropping = DynamicPillarEncoder(**options, num_filters=(8,))
+    cropping.load_state_dict(encoder.state_dict())
+    _randomize_batch_norms(encoder, seed=1)
+    encoder.eval()
+    gen = torch.Generator().manual_seed(3)
+    xyz = torch.rand(400, 3, generator=gen) * torch.tensor([4.0, 4, 4]) - torch.tensor([0, 2, 2])
+    cloud = torch.cat([xyz, torch.rand(400, 1, generator=gen)], 1)
+    assert ((cloud[:, 2] < -1) | (cloud[:, 2] >= 1)).sum() > 100
+    features, coords = encoder([cloud])
+    reference = _reference_pillar_features(encoder, [cloud], crop_z=False)
+    keys = [tuple(c) for c in coords.tolist()]
+    assert set(keys) == set(reference)
+    torch.testing.assert_close(features, torch.stack([reference[k] for k in keys]))
+    cropped = _reference_pillar_features(encoder, [cloud], crop_z=True)
+    assert set(tuple(c) for c in cropping([cloud])[1].tolist()) == set(cropped)
+    assert build("kitti", CLASS_NAMES).encoder.keep_points_outside_z_range
 
 
 def test_dynamic_pillar_encoder_two_layers_and_gradients() -> None:

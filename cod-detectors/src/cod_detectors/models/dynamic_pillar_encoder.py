@@ -1,8 +1,10 @@
 """PillarNet's dynamic pillar encoder: every point, no pillar or point caps, to sparse pillars.
 
 Points ``(N_i, 4)`` (x, y, z, intensity, LiDAR frame) are binned into BEV pillars of
-``voxel_size[:2]`` over ``point_cloud_range`` (z only bounds the range; one pillar spans all
-of it). Points outside the range are dropped. Each point gets the features
+``voxel_size[:2]`` over ``point_cloud_range`` (one pillar spans all of its z). Points outside
+the x-y range are dropped; points outside the z range too, unless
+``keep_points_outside_z_range`` (OpenPCDet's KITTI pipeline crops x and y only, so its
+``DynamicPillarVFESimple2D`` sees them). Each point gets the features
 
 - its absolute ``x, y, z, intensity`` (``use_absolute_xyz``; else intensity only),
 - its offset from the pillar's centre ``(x - xc, y - yc, z - zc)``, ``zc`` the z reference:
@@ -66,6 +68,7 @@ class DynamicPillarEncoder(nn.Module):
             of the centre offsets (a pillar always spans the whole z range).
         point_cloud_range: ``(x_min, y_min, z_min, x_max, y_max, z_max)``.
         in_channels: point columns (4: x, y, z, intensity).
+        keep_points_outside_z_range: bin points by x and y only (see the module docstring).
         num_filters: PFN widths; PillarNet uses ``(32,)``.
     """
 
@@ -79,6 +82,7 @@ class DynamicPillarEncoder(nn.Module):
         use_absolute_xyz: bool = True,
         use_cluster_xyz: bool = True,
         with_distance: bool = False,
+        keep_points_outside_z_range: bool = False,
     ) -> None:
         super().__init__()
         prange = [float(v) for v in point_cloud_range]
@@ -100,6 +104,7 @@ class DynamicPillarEncoder(nn.Module):
         self.use_absolute_xyz = bool(use_absolute_xyz)
         self.use_cluster_xyz = bool(use_cluster_xyz)
         self.with_distance = bool(with_distance)
+        self.keep_points_outside_z_range = bool(keep_points_outside_z_range)
         channels = (in_channels if use_absolute_xyz else in_channels - 3) + 3
         channels += 3 if use_cluster_xyz else 0
         channels += 1 if with_distance else 0
@@ -123,7 +128,18 @@ class DynamicPillarEncoder(nn.Module):
                     f"DynamicPillarEncoder: sample {i}: points must be (N, {self.in_channels}),"
                     f" got {tuple(p.shape)}"
                 )
-        pts, coords = batch_dynamic_voxelize(list(points), self.voxel_size, self.point_cloud_range)
+        clouds = list(points)
+        if self.keep_points_outside_z_range:
+            # bin by x and y only: every point sits in the middle of the z range for binning
+            z_mid = (self.point_cloud_range[2] + self.point_cloud_range[5]) / 2
+            binned = [
+                torch.cat([p[:, :2], torch.full_like(p[:, 2:3], z_mid), p[:, 3:]], dim=1)
+                for p in clouds
+            ]
+            _, coords = batch_dynamic_voxelize(binned, self.voxel_size, self.point_cloud_range)
+            pts = torch.cat(clouds)
+        else:
+            pts, coords = batch_dynamic_voxelize(clouds, self.voxel_size, self.point_cloud_range)
         voxel_coords, inverse = unique_voxels(coords)
         keep = inverse >= 0
         pts, inverse = pts[keep], inverse[keep]
