@@ -129,3 +129,14 @@ def test_one_aligned_iou_serves_rtdetr_and_the_anchor_assigner() -> None:
         boxes_nearest_bev_iou(lidar, lidar),
         box_iou(boxes_nearest_bev(lidar), boxes_nearest_bev(lidar)),
     )
+
+
+def test_core_geometry_does_not_import_the_detectors() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, cod_core.geometry, cod_core.geometry.nms, cod_core.presets;"
+        " assert not any(m.startswith('cod_detectors') for m in sys.modules), 'imported'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
