@@ -63,9 +63,13 @@ def test_train_writes_config_checkpoints_log_and_evaluates(run_config, tmp_path)
     assert state["config"] == config and state["step"] == 6 and state["ema"] is not None
     assert {"torch", "cod-core"} <= set(state["versions"])
     model, loaded_config = load_checkpoint(result.last_checkpoint)
-    ema_weights = state["ema"]["module"]
+    ema_weights, evaluated = state["ema"]["module"], state["inference"]
     for name, value in model.state_dict().items():
-        torch.testing.assert_close(value, ema_weights[name], rtol=0, atol=0)  # EMA is evaluated
+        torch.testing.assert_close(value, evaluated[name], rtol=0, atol=0)  # what was evaluated
+        if not name.endswith(("running_mean", "running_var", "num_batches_tracked")):
+            torch.testing.assert_close(value, ema_weights[name], rtol=0, atol=0)  # the EMA
+    assert any(not torch.equal(evaluated[k], ema_weights[k]) for k in evaluated
+               if k.endswith("running_mean"))  # precise BN statistics  # fmt: skip
     assert loaded_config == config and result.best_checkpoint is not None
 
 
@@ -124,7 +128,8 @@ def test_expected_identity_and_weights_that_do_not_fit(run_config, tmp_path):
     with pytest.raises(CheckpointError, match="detector is 'pointpillars'"):
         load_checkpoint(last, expected=expected)
     state = read_checkpoint(last)
-    state["model"] = build_model(run_config("model.detector=second")).state_dict()
+    other = build_model(run_config("model.detector=second")).state_dict()
+    state["model"] = state["inference"] = other
     from cod_core.engine.checkpoint import write_checkpoint
 
     write_checkpoint(last, {k: v for k, v in state.items() if k not in ("format", "versions",

@@ -19,6 +19,7 @@ from collections.abc import Sequence
 
 import torch
 
+from cod_core.engine.batchnorm import recalibrate_batchnorm as _recalibrate
 from cod_core.kitti_objects import as_written, detections_to_kitti, frame_to_kitti
 from cod_core.structures import Detections3D, Frame, collate
 from cod_eval.evaluate import KittiEvaluator
@@ -70,29 +71,16 @@ def kitti_ap(
     return float(ap[difficulty])
 
 
-@torch.no_grad()
 def recalibrate_batchnorm(
     model: torch.nn.Module, frames: Sequence[Frame], *, batch_size: int = 2
 ) -> None:
-    """Recompute every BatchNorm's running statistics as the plain average over ``frames``.
-
-    A short run cannot wait for the running averages (momentum 0.01 in the published plans)
-    to forget their initial values; this pass (\"precise BN\") replaces them with the
-    statistics of the trained network on the given frames. The model is left in eval mode.
-    """
-    norms = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
-    saved = [m.momentum for m in norms]
-    for m in norms:
-        m.reset_running_stats()
-        m.momentum = None  # cumulative average
-    model.train()
-    for start in range(0, len(frames), batch_size):
-        batch = collate(list(frames[start : start + batch_size]), None)
-        batch.targets = None
-        model(batch)
-    for m, momentum in zip(norms, saved):
-        m.momentum = momentum
-    model.eval()
+    """Precise BatchNorm statistics over ``frames``
+    (:func:`cod_core.engine.batchnorm.recalibrate_batchnorm`); the model is left in eval mode."""
+    batches = (
+        collate(list(frames[start : start + batch_size]), None)
+        for start in range(0, len(frames), batch_size)
+    )
+    _recalibrate(model, batches)
 
 
 def train_steps(

@@ -3,7 +3,8 @@
 A checkpoint holds ``format``/``format_version``, the resolved ``config``, the model's
 ``identity`` (kind, detector, preset, class list, overrides), ``model`` weights, ``optimizer``,
 ``scheduler``, ``ema``, ``scaler``, ``rng`` states (Python, numpy, torch, CUDA), ``epoch``,
-``epoch_step`` (batches done in that epoch), ``step``, ``best`` (metric, value, step), the
+``epoch_step`` (batches done in that epoch), ``step``, ``best`` (metric, value, step),
+``inference`` (the evaluated weights, or None), the
 package ``versions`` and ``metrics`` of the last evaluation. It is written atomically
 (temporary file + rename) and read with ``weights_only=True``.
 """
@@ -148,7 +149,9 @@ def load_checkpoint(
     path: str | Path, *, expected: Mapping[str, Any] | None = None, use_ema: bool = True
 ) -> tuple[nn.Module, dict[str, Any]]:
     """``(model, config)`` of a checkpoint: the model rebuilt from the checkpoint's config, with
-    its weights (the EMA weights when the run kept an EMA and ``use_ema``), in eval mode.
+    its evaluated weights (``inference``: EMA and precise BatchNorm applied, when the checkpoint
+    was written at an evaluation), else its EMA weights, else its training weights; with
+    ``use_ema=False`` always the training weights. In eval mode.
 
     ``expected``: a model identity (:func:`~cod_core.engine.models.model_identity`) the
     checkpoint must have.
@@ -160,6 +163,11 @@ def load_checkpoint(
     if expected is not None:
         check_identity(state, expected, path=path)
     model = build_model(state["config"])
-    weights = state["ema"]["module"] if use_ema and state.get("ema") else state["model"]
+    if use_ema and state.get("inference"):
+        weights = state["inference"]
+    elif use_ema and state.get("ema"):
+        weights = state["ema"]["module"]
+    else:
+        weights = state["model"]
     load_weights(model, weights, path=path)
     return model.eval(), state["config"]

@@ -63,7 +63,12 @@ def build_dataset(
 
         options["augment"] = AugmentationConfig(seed=seed)
     options.update(data["options"])
-    dataset = get_dataset(data["dataset"]).build(data["root"], split, **options)
+    try:
+        dataset = get_dataset(data["dataset"]).build(data["root"], split, **options)
+    except TypeError as err:  # an option the adapter does not take (data.options)
+        raise CodInputError(
+            f"dataset {data['dataset']!r} rejects the options {sorted(data['options'])}: {err}"
+        ) from None
     if len(dataset) == 0:
         raise CodInputError(f"split {split!r} holds no frames", path=data["root"])
     return dataset

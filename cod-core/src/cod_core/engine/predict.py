@@ -154,8 +154,9 @@ def predict(
     _check_method(method, kind, image_kind, checkpoint)
     set_thread_pools(config["runtime"]["threads"])
     data_config = json.loads(json.dumps(config))  # a deep copy
-    if dataset is not None:
+    if dataset is not None and dataset != data_config["data"]["dataset"]:
         data_config["data"]["dataset"] = dataset
+        data_config["data"]["options"] = {}  # the checkpoint's options are its dataset's
     if data_root is not None:
         data_config["data"]["root"] = str(data_root)
     noise = parse_calibration_noise(calib_noise, seed=seed)

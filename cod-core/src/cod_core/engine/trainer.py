@@ -3,7 +3,11 @@
 Writes, under ``out_dir`` (rank 0 only): ``config.toml`` (the resolved config),
 ``checkpoints/last.pt`` (atomically, every ``runtime.checkpoint_every_epochs`` epochs, at the
 end and on Ctrl-C / SIGTERM), ``checkpoints/best.pt`` (best ``eval.metric`` so far) and
-``log.jsonl`` (every ``runtime.log_every`` steps, every evaluation). ``resume=True`` continues
+``log.jsonl`` (every ``runtime.log_every`` steps, every evaluation). A checkpoint written at
+the step of an evaluation also holds the evaluated weights (``inference``: the EMA when on,
+with precise BatchNorm statistics when ``eval.precise_bn_frames`` > 0), which
+:func:`~cod_core.engine.checkpoint.load_checkpoint` prefers, so predictions reproduce the
+logged metrics. ``resume=True`` continues
 from ``checkpoints/last.pt`` and reaches the weights of an uninterrupted run.
 """
 
@@ -16,6 +20,7 @@ import threading
 import time
 from collections.abc import Mapping
 from contextlib import contextmanager, nullcontext
+from copy import deepcopy as copy_module
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,6 +30,7 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
+from cod_core.engine.batchnorm import recalibrate_batchnorm
 from cod_core.engine.checkpoint import (
     CheckpointError,
     capture_rng,
@@ -120,9 +126,9 @@ class _Run:
         opt, runtime = config["optimization"], config["runtime"]
         self.kind = config["model"]["kind"]
         self.class_names = tuple(config["model"]["class_names"])
-        self.train_frames = build_dataset(config, config["data"]["train_split"], train=True)
         seed_everything(int(config["seed"]))
-        model = build_model(config)
+        model = build_model(config)  # first: a bad model config fails before any data work
+        self.train_frames = build_dataset(config, config["data"]["train_split"], train=True)
         if runtime["sync_bn"] and context.distributed:
             model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
         self.model = model.to(context.device)
@@ -158,6 +164,8 @@ class _Run:
         self.log = RunLog(out_dir / "log.jsonl", enabled=context.is_main)
         self.history: list[dict[str, Any]] = []
         self._val_frames = None
+        #: (step, weights) of the last evaluated model (EMA and precise BN applied)
+        self.inference: tuple[int, dict[str, torch.Tensor] | None] = (-1, None)
 
     # ------------------------------------------------------------------ checkpoints
     def state(self) -> dict[str, Any]:
@@ -174,6 +182,7 @@ class _Run:
             "epoch_step": self.epoch_step,
             "step": self.step,
             "best": self.best,
+            "inference": self.inference[1] if self.inference[0] == self.step else None,
             "metrics": self.history[-1]["metrics"] if self.history else None,
         }
 
@@ -207,6 +216,7 @@ class _Run:
                                              train=False)  # fmt: skip
         model = self.ema.module if self.ema is not None else self.model
         with torch.random.fork_rng(devices=[]):
+            model = self.precise_bn(model)
             metrics = evaluate_model(
                 model,
                 self._val_frames,
@@ -218,6 +228,7 @@ class _Run:
                 max_frames=self.config["eval"]["max_frames"],
             )
         self.model.train()
+        self.inference = (self.step, {k: v.detach().clone() for k, v in model.state_dict().items()})
         metrics = self.context.broadcast(metrics)
         record = {"type": "eval", "epoch": self.epoch, "step": self.step, "metrics": metrics}
         self.history.append(record)
@@ -227,6 +238,21 @@ class _Run:
             self.best = {"metric": self.metric, "value": value, "step": self.step}
             if self.context.is_main:
                 write_checkpoint(self.checkpoints / "best.pt", self.state())
+
+    def precise_bn(self, model: nn.Module) -> nn.Module:
+        """A copy of ``model`` with BatchNorm statistics of the first ``eval.precise_bn_frames``
+        training frames (the same frames on every rank); ``model`` itself when off."""
+        n = min(int(self.config["eval"]["precise_bn_frames"]), len(self.train_frames))
+        if n <= 0 or not any(
+            isinstance(m, nn.modules.batchnorm._BatchNorm) for m in model.modules()
+        ):
+            return model
+        copy = copy_module(model)
+        loader = frame_loader(self.train_frames, batch_size=self.batch_size,
+                              input_size=input_size(model), order=FrameOrder(n, shuffle=False, seed=0),
+                              num_workers=self.config["runtime"]["num_workers"])  # fmt: skip
+        recalibrate_batchnorm(copy, batches(loader), device=self.context.device)
+        return copy
 
     # ------------------------------------------------------------------ one step
     def train_step(self, batch: Any) -> tuple[float, dict[str, float]]:

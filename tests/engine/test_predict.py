@@ -1,0 +1,166 @@
+"""``cod predict`` / ``predict``: the result layout for every method, cod-eval reading it,
+meta.json, calibration noise only moving the bbox columns, and one-line bad-input errors of
+``cod train`` and ``cod predict``."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from cod_core.cli.main import build_cli
+from cod_core.engine import load_run_config, predict, train
+from cod_eval.cli import main as cod_eval_cli
+
+VAL_FRAMES = ("000008", "000009")
+
+
+def _config(root: Path, kind: str, *overrides: str) -> dict:
+    return load_run_config("tiny", overrides=[
+        f"model.kind={kind}", f"data.root='{root}'", "data.options.frames=10",
+        "optimization.max_steps=2", "runtime.num_workers=0", "eval.every_epochs=0", *overrides,
+    ])  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def checkpoints(synthetic_root, tmp_path_factory) -> dict[str, Path]:
+    """One short training of each kind: cod, lidar (long enough to detect cars) and image."""
+    out = tmp_path_factory.mktemp("engine-checkpoints")
+    found = {}
+    for kind, steps in (("cod", 2), ("lidar", 40), ("image", 2)):
+        config = _config(synthetic_root, kind, f"optimization.max_steps={steps}")
+        result = train(config, out_dir=out / kind, progress=False)
+        found[kind] = result.last_checkpoint
+    return found
+
+
+def _columns(folder: Path) -> list[list[str]]:
+    return [
+        line.split() for f in sorted(folder.glob("*.txt")) for line in f.read_text().splitlines()
+    ]
+
+
+def _run(*args: str) -> tuple[int, str]:
+    result = CliRunner().invoke(build_cli(), list(args))
+    return result.exit_code, result.output
+
+
+@pytest.mark.parametrize("method", ["cod", "projection", "matching"])
+def test_every_method_writes_the_layout_that_cod_eval_reads(checkpoints, tmp_path, method):
+    ckpt = checkpoints["cod"] if method == "cod" else checkpoints["lidar"]
+    args = ["predict", "--checkpoint", str(ckpt), "--method", method, "--out", str(tmp_path),
+            "--no-progress", "--calib-noise-preset", "paper", "--seed", "3"]  # fmt: skip
+    if method == "matching":
+        args += ["--image-checkpoint", str(checkpoints["image"])]
+    code, output = _run(*args)
+    assert code == 0, output
+    for sub in ("data", "image_only", "label_2"):
+        assert sorted(p.stem for p in (tmp_path / sub).glob("*.txt")) == list(VAL_FRAMES)
+    rows = _columns(tmp_path / "data")
+    assert all(len(r) == 16 for r in rows)
+    assert all(r[0] == "Car" and float(r[15]) >= 0 for r in rows)
+    assert all(len(r) == 15 for r in _columns(tmp_path / "label_2"))
+    meta = json.loads((tmp_path / "meta.json").read_text())
+    assert meta["method"] == method and meta["detector"] == "pointpillars"
+    assert meta["preset"] == "tiny" and meta["seed"] == 3
+    assert meta["calibration_noise"]["rotation_std_rad"] == [0.01] * 3
+    assert meta["calibration_noise"]["translation_std_m"] == [0.045] * 3
+    assert meta["config"]["model"]["kind"] in ("cod", "lidar") and "cod-core" in meta["versions"]
+    assert not list(tmp_path.glob(".predict-*"))  # staging removed
+    for command in ("kitti", "cp"):
+        result = CliRunner().invoke(
+            cod_eval_cli, [command, str(tmp_path / "label_2"), str(tmp_path), "--classes", "Car"]
+        )
+        assert result.exit_code == 0, result.output
+        assert "Car" in result.output
+
+
+def test_noise_moves_the_bbox_columns_not_the_3d_ones(checkpoints, tmp_path):
+    clean = predict(checkpoint=checkpoints["lidar"], out_dir=tmp_path / "clean",
+                    method="projection", progress=False)  # fmt: skip
+    noisy = predict(checkpoint=checkpoints["lidar"], out_dir=tmp_path / "noisy",
+                    method="projection", calib_noise="rot=0.05,trans=0.2", progress=False)  # fmt: skip
+    a, b = _columns(clean / "data"), _columns(noisy / "data")
+    assert a and b, "the trained detector found nothing to compare"
+    clean_3d = {tuple(r[8:16]): r[4:8] for r in a}
+    shared = [r for r in b if tuple(r[8:16]) in clean_3d]  # some may leave the image
+    # 3D columns through the TRUE calibration: rows match (only ones near the border differ)
+    assert shared and len(shared) >= len(b) // 2
+    moved = [np.abs(np.array(r[4:8], float) - np.array(clean_3d[tuple(r[8:16])], float)).max()
+             for r in shared]  # fmt: skip
+    assert max(moved) > 1.0  # bbox columns: projected through the noisy one
+
+
+def test_a_frame_that_fails_to_load_is_one_line_and_leaves_no_results(
+    checkpoints, synthetic_root, tmp_path
+):
+    root = tmp_path / "copy"
+    shutil.copytree(synthetic_root, root)
+    (root / "training" / "velodyne" / "000009.bin").write_bytes(b"\x00" * 10)  # not N x 4 floats
+    code, output = _run("predict", "--checkpoint", str(checkpoints["lidar"]), "--method",
+                        "projection", "--data-root", str(root), "--out", str(tmp_path / "out"),
+                        "--no-progress")  # fmt: skip
+    assert code == 1
+    assert "000009" in output and "Traceback" not in output
+    assert len(output.strip().splitlines()) == 1
+    assert not (tmp_path / "out" / "data").exists()
+
+
+def test_bad_inputs_are_one_line(checkpoints, synthetic_root, tmp_path):
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(checkpoints["lidar"].read_bytes()[:1000])
+    empty_root = tmp_path / "empty"
+    (empty_root / "ImageSets").mkdir(parents=True)
+    (empty_root / "ImageSets" / "test.txt").write_text("000000\n")  # neither train nor val
+    out = str(tmp_path / "out")
+    lidar, image = str(checkpoints["lidar"]), str(checkpoints["image"])
+    frames = ["--set", "data.options.frames=10"]
+    cases = {
+        "missing checkpoint": (["predict", "--checkpoint", str(tmp_path / "nope.pt"),
+                                "--out", out], "checkpoint not found"),
+        "corrupt checkpoint": (["predict", "--checkpoint", str(corrupt), "--out", out],
+                               "corrupt or truncated"),
+        "unknown method": (["predict", "--checkpoint", lidar, "--method", "fusion", "--out", out],
+                           "unknown method 'fusion'"),
+        "cod method on a lidar checkpoint": (["predict", "--checkpoint", lidar, "--out", out],
+                                             "method cod needs a cod checkpoint"),
+        "image checkpoint of another kind": (["predict", "--checkpoint", lidar, "--method",
+                                              "matching", "--image-checkpoint", lidar,
+                                              "--out", out], "needs an image (RT-DETR)"),
+        "lidar method on an image checkpoint": (["predict", "--checkpoint", image, "--method",
+                                                 "projection", "--out", out], "needs a 3D detector"),
+        "data root without the split": (["predict", "--checkpoint", lidar, "--method",
+                                         "projection", "--data-root", str(empty_root),
+                                         "--dataset", "kitti", "--out", out], "no split 'val'"),
+        "bad noise": (["predict", "--checkpoint", lidar, "--method", "projection",
+                       "--calib-noise", "rot=much", "--out", out], "calibration noise"),
+        "unknown --set key": (["train", "--data-root", str(synthetic_root), *frames, "--set",
+                               "optimization.learning_rate=1", "--out", out],
+                              "unknown key 'optimization.learning_rate'"),
+        "unknown detector": (["train", "--detector", "yolo", "--data-root", str(synthetic_root), *frames,
+                              "--out", out], "unknown detector 'yolo'"),
+        "train data root without the split": (["train", "--lidar-only", "--data-root",
+                                               str(empty_root), "--dataset", "kitti",
+                                               "--out", out], "no split 'train'"),
+    }  # fmt: skip
+    for name, (args, message) in cases.items():
+        code, output = _run(*args, "--no-progress")
+        assert code == 1, f"{name}: exit {code}: {output}"
+        assert message in output, f"{name}: {output}"
+        assert "Traceback" not in output and len(output.strip().splitlines()) == 1, name
+    assert not (tmp_path / "out" / "data").exists()
+
+
+def test_resume_with_another_detector_is_one_line(synthetic_root, tmp_path):
+    base = ["train", "--lidar-only", "--data-root", str(synthetic_root), "--out", str(tmp_path),
+            "--max-steps", "1", "--workers", "0", "--set", "data.options.frames=10",
+            "--set", "eval.every_epochs=0", "--no-progress"]  # fmt: skip
+    code, output = _run(*base)
+    assert code == 0, output
+    code, output = _run(*base, "--detector", "second", "--resume")
+    assert code == 1 and "checkpoint of another model: detector is 'pointpillars'" in output
+    assert len(output.strip().splitlines()) == 1
