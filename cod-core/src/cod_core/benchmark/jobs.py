@@ -37,12 +37,24 @@ def train_job(*, config: dict[str, Any], out_dir: str, resume: bool, done_file: 
 def predict_jobs(*, predictions: list[dict[str, Any]]) -> None:
     """Predict the validation split once per entry (``cod_core.engine.predict`` keywords plus
     ``done_file``), in order; each finished prediction writes its ``done_file``."""
+    from cod_core.benchmark.shared_head import is_shared_head, predict_matching_shared_head
     from cod_core.engine import predict
 
     for entry in predictions:
         entry = dict(entry)
         done_file = Path(entry.pop("done_file"))
         if done_file.is_file():
+            continue
+        if is_shared_head(entry):
+            out = predict_matching_shared_head(
+                checkpoint=Path(entry["checkpoint"]),
+                cod_checkpoint=Path(entry["image_checkpoint"]),
+                out_dir=Path(entry["out_dir"]),
+                calib_noise=entry["calib_noise"],
+                seed=entry["seed"],
+                split=entry["split"],
+            )
+            atomic_write_json(done_file, {"out_dir": str(out)})
             continue
         entry["checkpoint"] = Path(entry["checkpoint"])
         entry["out_dir"] = Path(entry["out_dir"])

@@ -229,6 +229,8 @@ class BenchmarkRun:
             }
             if p.image_model is not None:
                 entry["image_checkpoint"] = str(self.checkpoint(p.image_model))
+                if self.plan.training(p.image_model).kind == "cod":
+                    entry["shared_image_head"] = True
             entries.append(entry)
         slots = parallel_slots(self.plan)
         groups = [entries[i::slots] for i in range(slots) if entries[i::slots]]

@@ -114,7 +114,7 @@ def accuracy_tables(plan: RunPlan, scores: Mapping[str, Mapping[str, Any]]) -> l
         rows2d.append(("COD, trained without noise", scores["cod_clean-none"]))
     rows3d.append(("COD", scores["cod-none"]))
     rows2d.append(("COD", scores["cod-none"]))
-    r40 = "R40, percent, held-out validation frames, true calibration"
+    r40 = "R40, percent, held-out validation frames, the dataset's calibration (no added noise)"
     return [
         _accuracy_table(
             "ap3d_loose",

@@ -9,13 +9,18 @@ from pathlib import Path
 import click
 
 
-def default_out(detector: str, *, dataset: str, preset: str, quick: bool) -> Path:
-    """``runs/<detector>``, with ``-<dataset>``, ``-<preset>`` and ``-quick`` where not the default."""
+def default_out(
+    detector: str, *, dataset: str, preset: str, quick: bool, data_seed: int = 0
+) -> Path:
+    """``runs/<detector>``, with ``-<dataset>``, ``-<preset>``, ``-data<seed>`` and ``-quick``
+    where not the default."""
     name = detector
     if dataset != "kitti":
         name += f"-{dataset}"
     if preset != "tiny":
         name += f"-{preset}"
+    if data_seed:
+        name += f"-data{data_seed}"
     if quick:
         name += "-quick"
     return Path("runs") / name
@@ -97,6 +102,13 @@ def _run_one(settings, out: Path, resume: bool, console):
     help="matching pairs with COD's own top-k image branch instead of a separate RT-DETR",
 )
 @click.option("--seed", type=int, default=0, show_default=True, help="training and noise seed")
+@click.option(
+    "--data-seed",
+    type=int,
+    default=0,
+    show_default=True,
+    help="seed of the synthetic data (the benchmark's is 0; budgets were chosen on another)",
+)
 def run(
     detector: str,
     dataset: str,
@@ -110,6 +122,7 @@ def run(
     quick: bool,
     shared_image_head: bool,
     seed: int,
+    data_seed: int,
 ) -> None:
     """Train COD and its baselines, predict the validation split under calibration noise,
     evaluate, and write the paper's tables, claims, plots and a gallery into the run directory.
@@ -133,7 +146,9 @@ def run(
     except UnknownPluginError as exc:
         click.echo(f"error: {exc}", err=True)
         sys.exit(1)
-    base_out = out or default_out(detector, dataset=dataset, preset=preset, quick=quick)
+    base_out = out or default_out(
+        detector, dataset=dataset, preset=preset, quick=quick, data_seed=data_seed
+    )
     per_detector = {}
     try:
         for name in detectors:
@@ -148,6 +163,7 @@ def run(
                 quick=quick,
                 shared_image_head=shared_image_head,
                 seed=seed,
+                data_seed=data_seed,
             )
             run_out = base_out / name if detector == "all" else base_out
             run_dir, outputs = _run_one(settings, run_out, resume, console)

@@ -1,0 +1,104 @@
+"""``--shared-image-head``: the matching baseline with COD's own top-k image branch as its 2D
+detector instead of a separate RT-DETR.
+
+The 3D boxes come from the detector trained alone (as in the default matching baseline); the
+2D boxes are the COD model's image-only detections (its top-k, heat-map queries, in original
+pixels); :func:`cod_core.fusion.baselines.matching` pairs them. Results are written with the
+engine's one writer (:func:`cod_core.engine.write_result_frame`) in DESIGN.md's layout.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from cod_core.benchmark.run_directory import atomic_write_json
+
+
+def _top_k_detections(cod_model: torch.nn.Module, batch: Any) -> list:
+    """COD's image-only detections (Detections2D, original pixels) of every sample."""
+    return [d.image_only for d in cod_model(batch).detections]
+
+
+@torch.no_grad()
+def predict_matching_shared_head(
+    *,
+    checkpoint: Path,
+    cod_checkpoint: Path,
+    out_dir: Path,
+    calib_noise: str | None,
+    seed: int,
+    split: str = "val",
+) -> Path:
+    """Write ``out_dir/{data,image_only,label_2}`` and ``meta.json`` of the shared-head matching."""
+    from cod_core.engine import load_checkpoint, parse_calibration_noise, write_result_frame
+    from cod_core.engine.data import FrameOrder, batches, build_dataset, frame_loader
+    from cod_core.engine.evaluation import batch_frames
+    from cod_core.fusion import baselines
+    from cod_eval import write_kitti_file
+
+    lidar, config = load_checkpoint(checkpoint)
+    cod, cod_config = load_checkpoint(cod_checkpoint)
+    lidar.eval()
+    cod.eval()
+    class_names = tuple(config["model"]["class_names"])
+    noise = parse_calibration_noise(calib_noise, seed=seed)
+    frames = build_dataset(config, split, train=False, calibration_noise=noise, seed=seed)
+    loader = frame_loader(
+        frames,
+        batch_size=config["optimization"]["batch_size"],
+        input_size=cod.input_size,
+        order=FrameOrder(len(frames), shuffle=False, seed=0),
+        num_workers=0,
+        with_ground_truth=True,
+    )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".shared-head-", dir=out_dir))
+    started = time.time()
+    try:
+        for batch, ground_truth in batches(loader):
+            batch.targets = None
+            detections3d = lidar(batch).detections
+            detections = baselines.matching(detections3d, _top_k_detections(cod, batch), batch)
+            for frame, det, gt in zip(batch_frames(batch), detections, ground_truth):
+                write_result_frame(staging, frame, det, class_names)
+                if gt is not None:
+                    write_kitti_file(staging / "label_2" / f"{frame.frame_id}.txt", gt)
+        atomic_write_json(
+            staging / "meta.json",
+            {
+                "method": "matching",
+                "image_detector": "COD's top-k image branch (--shared-image-head)",
+                "detector": config["model"]["detector"],
+                "checkpoint": str(checkpoint),
+                "image_checkpoint": str(cod_checkpoint),
+                "image_preset": cod_config["model"]["preset"],
+                "calibration_noise": None if noise is None else noise.to_dict(),
+                "seed": seed,
+                "split": split,
+                "frames": len(frames),
+                "seconds": round(time.time() - started, 3),
+            },
+        )
+        for name in ("data", "image_only", "label_2", "meta.json"):
+            target = out_dir / name
+            if target.is_dir():
+                shutil.rmtree(target)
+            if (staging / name).exists():
+                (staging / name).replace(target)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return out_dir
+
+
+def is_shared_head(entry: dict[str, Any]) -> bool:
+    """Whether a predict-stage entry asks for the shared-head matching."""
+    return bool(entry.get("shared_image_head"))
+
+
+__all__ = ["is_shared_head", "predict_matching_shared_head"]
