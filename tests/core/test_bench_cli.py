@@ -129,3 +129,21 @@ def test_machine_line_states_load_and_threads() -> None:
     line = machine_line((1.0, 2.0, 3.0), (4.5, 5.0, 6.0))
     assert line.startswith("load average 1.00 2.00 3.00 before, 4.50 5.00 6.00 after;")
     assert f"torch threads {torch.get_num_threads()}" in line
+
+
+def test_bench_rtdetr_cli_shows_progress_and_the_load_average(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import cod_core.rtdetr.benchmark as rtdetr_benchmark
+
+    def fake_run(*, quick, progress):
+        assert quick
+        progress(0, 1, "r18 640x192")
+        progress(1, 1, "done")
+        return [{"name": "r18 inference 640x192", "batch": 1, "median_ms": 41.5, "min_ms": 40.0}]
+
+    monkeypatch.setattr(rtdetr_benchmark, "run_benchmark", fake_run)
+    result = CliRunner().invoke(build_cli(), ["bench", "rtdetr", "--quick"])
+    assert result.exit_code == 0, result.output
+    assert "[1/1] r18 640x192" in result.stderr
+    assert "41.5" in result.stdout and "load average" in result.stdout
