@@ -26,7 +26,9 @@ TEST_REQUIREMENTS = ("-r", "tests/requirements.txt")
 #: The overfit tests CI runs, the cheapest honest ones of their kind: each trains a tiny preset on
 #: 8 frames (toy frames hold 49 moderate cars, enough for R40 AP 100) or 8 rendered images and
 #: asserts AP >= 90. Measured one at a time on 2 shared cores, OMP_NUM_THREADS=1:
-#: PointPillars 41 s (SECOND 57 s), PillarNet 112 s (CenterPoint 147 s), RT-DETR 44 s.
+#: PointPillars 41 s (SECOND 57 s), PillarNet 112 s (CenterPoint 147 s), RT-DETR 44 s; the
+#: synthetic-frame variants cost more (PointPillars 77 s, PillarNet 451 s). All three in one run:
+#: 177 s of CPU (464 s wall at load average 7 on those 2 cores).
 LEARNING_GATE = (
     "tests/detectors/test_overfit.py::test_anchor_detector_overfits_eight_frames[pointpillars-toy]",
     "tests/detectors/test_overfit.py::test_centre_detector_overfits_eight_frames[pillarnet-toy]",
