@@ -214,3 +214,13 @@ def test_options_are_checked_and_the_config_is_json() -> None:
     assert sum(p.numel() for p in rebuilt.parameters()) == sum(
         p.numel() for p in model.parameters()
     )
+
+
+def test_presets_are_data_and_kitti_combines_the_published_plans() -> None:
+    from cod_core.fusion import list_presets
+
+    assert list_presets() == ["kitti", "tiny"]
+    model = build_consistency_detector(detector="pointpillars", preset="kitti", class_names=CLASSES)
+    assert model.input_size == (192, 640) and model.config["detector_preset"] == "kitti"
+    assert model.config["rtdetr_config"]["backbone"]["depth"] == 18
+    assert model.image_head.hidden_dim == 256 and model.fusion.max_lidar_queries == 100
