@@ -39,7 +39,7 @@ from cod_core.engine.checkpoint import (
     restore_rng,
     write_checkpoint,
 )
-from cod_core.engine.config import dump_toml
+from cod_core.engine.config import ConfigError, dump_toml
 from cod_core.engine.data import FrameOrder, batches, build_dataset, frame_loader
 from cod_core.engine.distributed import DistContext, setup_distributed
 from cod_core.engine.ema import ModelEMA
@@ -110,6 +110,17 @@ class _LossForward(nn.Module):
         return total, {k: v.detach() for k, v in losses.items()}
 
 
+def _mean_over_ranks(context: DistContext, values: dict[str, float]) -> dict[str, float]:
+    """The mean of each value over the ranks (the loss of the global batch)."""
+    if not context.distributed:
+        return values
+    keys = sorted(values)
+    tensor = torch.tensor([values[k] for k in keys], dtype=torch.float64, device=context.device)
+    dist.all_reduce(tensor)
+    tensor /= context.world
+    return {k: float(v) for k, v in zip(keys, tensor.tolist())}
+
+
 def _any_rank(context: DistContext, flag: bool) -> bool:
     if not context.distributed:
         return flag
@@ -130,6 +141,8 @@ class _Run:
         model = build_model(config)  # first: a bad model config fails before any data work
         self.train_frames = build_dataset(config, config["data"]["train_split"], train=True)
         if runtime["sync_bn"] and context.distributed:
+            if context.device.type != "cuda":
+                raise ConfigError("runtime.sync_bn needs CUDA (torch's SyncBatchNorm is GPU-only)")
             model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
         self.model = model.to(context.device)
         self.order = FrameOrder(len(self.train_frames), shuffle=True, seed=int(config["seed"]),
@@ -330,6 +343,9 @@ def train(
             for batch in batches(loader):
                 loss, parts = run.train_step(batch)
                 if run.step % log_every == 0 or run.step == run.total_steps:
+                    mean = _mean_over_ranks(context, {**parts, "__total__": loss})
+                    loss = mean.pop("__total__")
+                    parts = {k: mean[k] for k in parts}
                     now = time.perf_counter()
                     fps = (run.step - ticked) * frames_per_step / max(now - tick, 1e-9)
                     tick, ticked = now, run.step

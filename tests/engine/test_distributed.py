@@ -1,0 +1,87 @@
+"""Distributed training on the CPU (gloo): two processes on B frames each take the same step as
+one process on 2B frames, and only rank 0 writes."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+import torch
+
+from cod_core.engine.checkpoint import read_checkpoint
+from cod_core.engine.trainer import seed_everything
+
+sys.path.insert(0, str(Path(__file__).parent))
+from standin_detector import StandInDetector
+
+TIMEOUT = 300
+_RUN = """
+import sys
+sys.path.insert(0, {tests!r})
+import standin_detector
+from cod_core.plugins import registry
+registry().register(standin_detector, name="engine-standin-plugin")
+from cod_core.engine import load_run_config, train
+config = load_run_config("tiny", overrides=sys.argv[2:])
+train(config, out_dir=sys.argv[1], progress=False)
+"""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _overrides(root: Path, batch_size: int) -> list[str]:
+    return ["model.kind=lidar", "model.detector=engine-standin", f"data.root='{root}'",
+            "data.options.frames=10", f"optimization.batch_size={batch_size}",
+            "optimization.max_steps=1", "optimization.grad_clip=0.0", "runtime.num_workers=0",
+            "runtime.log_every=1", "eval.every_epochs=0", "eval.precise_bn_frames=0"]  # fmt: skip
+
+
+def _launch(out_dirs: list[Path], overrides: list[str]) -> None:
+    script = textwrap.dedent(_RUN).format(tests=str(Path(__file__).parent))
+    world, port = len(out_dirs), _free_port()
+    processes = []
+    for rank, out in enumerate(out_dirs):
+        env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+               "OPENBLAS_NUM_THREADS": "1", "WORLD_SIZE": str(world), "RANK": str(rank),
+               "LOCAL_RANK": str(rank), "MASTER_ADDR": "127.0.0.1", "MASTER_PORT": str(port)}  # fmt: skip
+        if world == 1:
+            for key in ("WORLD_SIZE", "RANK", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"):
+                env.pop(key)
+        processes.append(subprocess.Popen([sys.executable, "-c", script, str(out), *overrides],
+                                          env=env, text=True, stderr=subprocess.PIPE))  # fmt: skip
+    for rank, process in enumerate(processes):
+        _, err = process.communicate(timeout=TIMEOUT)
+        assert process.returncode == 0, f"rank {rank}: {err[-3000:]}"
+
+
+def _losses(out: Path) -> list[float]:
+    lines = (out / "log.jsonl").read_text().splitlines()
+    return [r["loss"] for r in map(json.loads, lines) if r["type"] == "train"]
+
+
+def test_two_gloo_processes_equal_one_process_on_the_global_batch(synthetic_root, tmp_path):
+    single = tmp_path / "single"
+    _launch([single], _overrides(synthetic_root, batch_size=4))
+    ranks = [tmp_path / "rank0", tmp_path / "rank1"]
+    _launch(ranks, _overrides(synthetic_root, batch_size=2))
+    assert not ranks[1].exists()  # rank 1 wrote nothing
+    a = read_checkpoint(single / "checkpoints" / "last.pt")
+    b = read_checkpoint(ranks[0] / "checkpoints" / "last.pt")
+    assert a["step"] == b["step"] == 1
+    seed_everything(int(a["config"]["seed"]))
+    initial = StandInDetector(class_names=("Car",)).state_dict()
+    moved = max(float((a["model"][k] - v).abs().max()) for k, v in initial.items())
+    assert moved > 1e-4  # the step changed the weights, so equality below means something
+    for name, value in a["model"].items():
+        torch.testing.assert_close(b["model"][name], value, rtol=0, atol=1e-5)
+    assert _losses(ranks[0]) == pytest.approx(_losses(single), abs=1e-6)  # global-batch loss
