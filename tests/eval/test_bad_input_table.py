@@ -322,3 +322,22 @@ def test_write_error_after_the_check_is_one_line_and_comes_before_tables(
     cli = CliRunner().invoke(main, ["kitti", str(gt), str(res), "--json", str(out)])
     assert _one_line_error(cli) == f"Error: {out}: Permission denied"
     assert "AP" not in cli.stdout
+
+
+FOLDER_PROBLEMS: dict[str, tuple[Callable[[Path], None], str]] = {
+    "a file": (lambda p: p.write_text("x"), "is not a folder"),
+    "a symlink loop": (lambda p: p.symlink_to(p), "is a symbolic link loop"),
+    "a dangling link": (lambda p: p.symlink_to(p.with_name("gone")), "is a dangling symbolic link"),
+}
+
+
+@pytest.mark.parametrize("which", ["gt", "result"])
+@pytest.mark.parametrize("case", sorted(FOLDER_PROBLEMS))
+def test_folder_argument_that_is_not_a_folder(tmp_path: Path, case: str, which: str) -> None:
+    gt, res = _folders(tmp_path, LABEL + "\n", RESULT + "\n")
+    bad = tmp_path / "bad"
+    make, message = FOLDER_PROBLEMS[case]
+    make(bad)
+    args = [str(bad), str(res)] if which == "gt" else [str(gt), str(bad)]
+    cli = CliRunner().invoke(main, ["kitti", *args])
+    _one_line_error(cli, f"Error: {bad}: ", message)

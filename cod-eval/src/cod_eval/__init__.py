@@ -17,12 +17,16 @@ and from parsed frames in memory (two equally long lists, same ``frame_id`` orde
     evaluate_kitti_frames(gt: Sequence[KittiObjects], dt: Sequence[KittiObjects], ...)
     evaluate_cp_frames(gt, dt, ...)
     KittiEvaluator(...).process(gt, dt) ... .evaluate();  CPEvaluator likewise
+    across ranks: ev.state() (picklable EvaluatorState) gathered with
+    torch.distributed.all_gather_object, then ev.merge(states) on rank 0
 
 Data: :class:`KittiObjects` (one frame: names, truncation, occlusion, alpha, bbox (N, 4),
 dimensions (N, 3) h/w/l, location (N, 3) camera bottom centre, rotation_y, score or None),
-:func:`read_kitti_file`, :func:`format_kitti_lines`, :func:`write_kitti_file`,
+:func:`read_kitti_file`, :func:`format_kitti_lines`, :func:`write_kitti_file` (the one
+KITTI parser and writer, also used by cod-datasets; see :mod:`cod_eval.kitti_format`),
+:func:`write_text_atomic` / :func:`write_bytes_atomic` (the one atomic writer),
 :class:`KittiFormatError` (a ValueError naming file and line), :class:`NoResultsWarning`
-(an empty result folder), :func:`load_kitti_dirs` (both folders into frame lists).
+(no frame has a result file), :func:`load_kitti_dirs` (both folders into frame lists).
 
 IoU: :func:`iou_2d` ((N, 4) × (M, 4)), :func:`iou_bev` and :func:`iou_3d` ((N, 7) × (M, 7)
 camera boxes ``x, y, z, h, w, l, ry``), and the row-wise ``*_paired`` variants.

@@ -7,7 +7,9 @@ many there were is reported once (``LoadedFrames.missing_results``), not per fra
 
 from __future__ import annotations
 
+import errno
 import os
+import stat
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -69,10 +71,16 @@ def read_split(path: str | Path) -> list[str]:
 
 
 def _folder(path: Path, what: str) -> Path:
-    if not path.is_dir():
-        problem = "is not a folder" if path.exists() else "not found"
-        raise KittiFormatError(f"{path}: {what} {problem}")
-    return path
+    """``path`` if it is a folder, else a :class:`KittiFormatError` saying what it is."""
+    try:
+        if stat.S_ISDIR(path.stat().st_mode):
+            return path
+        problem = "is not a folder"
+    except FileNotFoundError:
+        problem = "is a dangling symbolic link" if path.is_symlink() else "not found"
+    except OSError as err:
+        problem = "is a symbolic link loop" if err.errno == errno.ELOOP else err.strerror
+    raise KittiFormatError(f"{path}: {what} {problem}")
 
 
 def list_frame_ids(gt_dir: str | Path) -> list[str]:
