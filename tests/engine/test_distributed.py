@@ -85,3 +85,22 @@ def test_two_gloo_processes_equal_one_process_on_the_global_batch(synthetic_root
     for name, value in a["model"].items():
         torch.testing.assert_close(b["model"][name], value, rtol=0, atol=1e-5)
     assert _losses(ranks[0]) == pytest.approx(_losses(single), abs=1e-6)  # global-batch loss
+
+
+@pytest.mark.slow
+def test_cod_train_devices_2_launches_torchrun_and_rank0_writes(synthetic_root, tmp_path):
+    out = tmp_path / "run"
+    result = subprocess.run(
+        [str(Path(sys.executable).parent / "cod"), "train", "--lidar-only", "--data-root",
+         str(synthetic_root), "--set", "data.options.frames=10", "--max-steps", "2",
+         "--workers", "0", "--devices", "2", "--out", str(out), "--no-progress"],
+        env={**os.environ, "OMP_NUM_THREADS": "1"}, text=True, capture_output=True,
+        timeout=TIMEOUT,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.count("trained 2 steps") == 1  # rank 0 alone reports
+    state = read_checkpoint(out / "checkpoints" / "last.pt")
+    assert state["config"]["runtime"]["devices"] == 2 and state["step"] == 2
+    evals = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()
+             if '"type": "eval"' in line]  # fmt: skip
+    assert len(evals) == 1 and "map/3d/moderate" in evals[0]["metrics"]

@@ -139,7 +139,7 @@ class _Run:
         self.class_names = tuple(config["model"]["class_names"])
         seed_everything(int(config["seed"]))
         model = build_model(config)  # first: a bad model config fails before any data work
-        self.train_frames = build_dataset(config, config["data"]["train_split"], train=True)
+        self.train_frames = self._dataset(config["data"]["train_split"], train=True)
         if runtime["sync_bn"] and context.distributed:
             if context.device.type != "cuda":
                 raise ConfigError("runtime.sync_bn needs CUDA (torch's SyncBatchNorm is GPU-only)")
@@ -166,7 +166,9 @@ class _Run:
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp and not bf16)
         forward = _LossForward(self.model)
         if context.distributed:
-            forward = nn.parallel.DistributedDataParallel(forward, find_unused_parameters=True)
+            # the fusion may leave parameters without gradient in a step; a bare detector does not
+            unused = self.kind != "lidar"
+            forward = nn.parallel.DistributedDataParallel(forward, find_unused_parameters=unused)
         self.forward = forward
         self.epoch, self.epoch_step, self.step = 0, 0, 0
         self.best: dict[str, Any] | None = None
@@ -179,6 +181,15 @@ class _Run:
         self._val_frames = None
         #: (step, weights) of the last evaluated model (EMA and precise BN applied)
         self.inference: tuple[int, dict[str, torch.Tensor] | None] = (-1, None)
+
+    def _dataset(self, split: str, *, train: bool):
+        """The split's dataset; rank 0 first (a synthetic set is generated on first use)."""
+        if self.context.is_main:
+            frames = build_dataset(self.config, split, train=train)
+        self.context.barrier()
+        if not self.context.is_main:
+            frames = build_dataset(self.config, split, train=train)
+        return frames
 
     # ------------------------------------------------------------------ checkpoints
     def state(self) -> dict[str, Any]:
@@ -225,8 +236,7 @@ class _Run:
     # ------------------------------------------------------------------ evaluation
     def evaluate(self) -> None:
         if self._val_frames is None:
-            self._val_frames = build_dataset(self.config, self.config["data"]["val_split"],
-                                             train=False)  # fmt: skip
+            self._val_frames = self._dataset(self.config["data"]["val_split"], train=False)
         model = self.ema.module if self.ema is not None else self.model
         with torch.random.fork_rng(devices=[]):
             model = self.precise_bn(model)
