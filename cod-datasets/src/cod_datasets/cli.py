@@ -2,12 +2,21 @@
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
 import click
 
 from cod_core.errors import CodInputError
+
+
+def one_line(exc: Exception) -> str:
+    """The message of ``exc`` as one line; an ``OSError`` names its file and the problem."""
+    if isinstance(exc, OSError) and not isinstance(exc, CodInputError):
+        where = exc.filename if exc.filename is not None else "(no file)"
+        return f"{where}: {exc.strerror or type(exc).__name__}"
+    return " ".join(str(exc).split("\n"))
 
 
 def detect_format(root: Path) -> str:
@@ -62,9 +71,18 @@ def data() -> None:
     show_default=True,
 )
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), required=True)
-@click.option("--frames", type=click.IntRange(min=1), required=True)
+@click.option(
+    "--frames",
+    type=click.IntRange(min=1),
+    required=True,
+    help="number of frames; without --split, 80 % go to train and the rest to val",
+)
 @click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--split", "split_text", help="frames per split in id order, e.g. train=80,val=20")
+@click.option(
+    "--split",
+    "split_text",
+    help="frames per split in id order, e.g. train=80,val=20 (default: 80/20 train/val)",
+)
 @click.option(
     "--png-level",
     type=click.IntRange(0, 9),
@@ -79,6 +97,18 @@ def data() -> None:
     show_default=True,
     help="street scenes, or a car park with many unoccluded cars (quick overfitting checks)",
 )
+@click.option(
+    "--image-scale",
+    type=click.FloatRange(0.0, 1.0, min_open=True),
+    default=None,
+    help="DAIR-V2X-I only: render round(1080 s) x round(1920 s) images with the intrinsics "
+    "scaled (0.5: 960x540, about 3x faster); default 1",
+)
+@click.option(
+    "--force",
+    is_flag=True,
+    help="replace the dataset already in --out (its files are deleted first)",
+)
 def synth_command(
     fmt: str,
     out_dir: Path,
@@ -87,8 +117,13 @@ def synth_command(
     split_text: str | None,
     png_level: int,
     layout: str,
+    image_scale: float | None,
+    force: bool,
 ) -> None:
-    """Write a synthetic dataset in the real KITTI or DAIR-V2X-I file formats."""
+    """Write a synthetic dataset in the real KITTI or DAIR-V2X-I file formats.
+
+    --out must be empty or new; --force replaces a dataset there (never other files).
+    """
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -100,6 +135,7 @@ def synth_command(
     from cod_datasets.synthetic import write_synthetic_dataset
 
     split = _parse_split(split_text)
+    extra = {} if image_scale is None else {"image_scale": image_scale}
     start = time.perf_counter()
     columns = (TextColumn("synth"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
     try:
@@ -113,10 +149,12 @@ def synth_command(
                 split=split,
                 png_level=png_level,
                 layout=layout,
+                overwrite=force,
                 on_frame=lambda done, _total: bar.update(task, completed=done),
+                **extra,
             )
-    except ValueError as exc:
-        raise click.ClickException(str(exc)) from None
+    except (ValueError, OSError) as exc:  # CodInputError is a ValueError
+        raise click.ClickException(one_line(exc)) from None
     elapsed = time.perf_counter() - start
     click.echo(
         f"wrote {frames} {fmt} frames to {out_dir} in {elapsed:.1f} s ({frames / elapsed:.1f} frames/s)"
@@ -138,45 +176,65 @@ def synth_command(
     show_default=True,
 )
 def show_command(root: Path, frame_id: str, out_path: Path, split: str, fmt: str) -> None:
-    """Draw a frame: image with 2D and projected 3D boxes, and a bird's-eye view with the points."""
-    from cod_datasets.show import write_frame_view
+    """Draw a frame: image with 2D and projected 3D boxes, and a bird's-eye view with the points.
+
+    --frame takes the id as written (000003) or its number (3); --out ends in .png, .jpg or
+    .jpeg, which decides the format.
+    """
+    from cod_datasets.show import picture_format, write_frame_view
 
     try:
-        dataset = _dataset_with_frame(root, split, fmt, frame_id)
+        picture_format(out_path)  # an unknown extension fails before any work
+        dataset, frame_id = _dataset_with_frame(root, split, fmt, frame_id)
         try:
             frame = dataset.prepare(dataset.load(frame_id))
         except CodInputError as exc:
             if "image file not found" not in str(exc):
                 raise
             click.echo(f"note: {exc}; drawing the bird's-eye view only", err=True)
-            dataset = _dataset_with_frame(root, split, fmt, frame_id, lidar_only=True)
+            dataset, frame_id = _dataset_with_frame(root, split, fmt, frame_id, lidar_only=True)
             frame = dataset.prepare(dataset.load(frame_id))
         write_frame_view(frame, out_path)
-    except CodInputError as exc:
-        raise click.ClickException(str(exc)) from None
+    except (CodInputError, OSError) as exc:
+        raise click.ClickException(one_line(exc)) from None
     click.echo(f"wrote {out_path}")
+
+
+def match_frame_id(wanted: str, ids: list[str]) -> str | None:
+    """``wanted`` as it appears in ``ids``: the id itself, or the one id with that number
+    (``3`` finds ``000003``); None when there is none or more than one."""
+    if wanted in ids:
+        return wanted
+    if not wanted.strip().isdigit():
+        return None
+    number = int(wanted)
+    matches = [i for i in ids if i.isdigit() and int(i) == number]
+    return matches[0] if len(matches) == 1 else None
 
 
 def _dataset_with_frame(
     root: Path, split: str, fmt: str, frame_id: str, *, lidar_only: bool = False
 ):
+    """The dataset holding ``frame_id`` (looked up in every KITTI split list for ``all``) and
+    the frame's id as the dataset spells it."""
+    from cod_datasets.fileio import read_id_list
+
     resolved = detect_format(root) if fmt == "auto" else fmt
     if split == "all" and resolved == "kitti":
-        split = next(
-            (
-                s
-                for s in ("trainval", "train", "val", "test")
-                if (root / "ImageSets" / f"{s}.txt").is_file()
-                and frame_id in (root / "ImageSets" / f"{s}.txt").read_text().split()
-            ),
-            "train",
-        )
+        found = "train"
+        for name in ("trainval", "train", "val", "test"):
+            listing = root / "ImageSets" / f"{name}.txt"
+            if os.path.lexists(listing) and match_frame_id(frame_id, read_id_list(listing)):
+                found = name
+                break
+        split = found
     dataset = open_dataset(root, split, resolved, lidar_only=lidar_only)
-    if frame_id not in dataset.frame_ids:
+    matched = match_frame_id(frame_id, dataset.frame_ids)
+    if matched is None:
         raise CodInputError(
             f"no frame {frame_id!r} in split {split!r} ({len(dataset)} frames)", path=root
         )
-    return dataset
+    return dataset, matched
 
 
 @data.command("stats")
@@ -198,8 +256,8 @@ def stats_command(root: Path, split: str, fmt: str) -> None:
     try:
         dataset = open_dataset(root, split, fmt, lidar_only=True)
         stats = collect_stats(dataset)
-    except CodInputError as exc:
-        raise click.ClickException(str(exc)) from None
+    except (CodInputError, OSError) as exc:
+        raise click.ClickException(one_line(exc)) from None
     console = Console()
     for table in stats_tables(stats, f"{root} [{split}]"):
         console.print(table)

@@ -76,6 +76,13 @@ class KittiDataset(FrameSequence):
         split: ``train``, ``val``, ``trainval``, ``test`` or any ``ImageSets`` name.
         lidar_only: do not read images (the image size still comes from the PNG header).
         labels: read ``label_2`` (default: for every split but ``test``).
+        fov_only: keep only the points that project into the image. Default False: the whole
+            360° sweep, as the files hold it. KITTI labels (and those of the synthetic
+            generator, which labels only objects seen inside the image) exist only in the
+            camera's view, so a detector trained on the full sweep learns that objects behind
+            or beside the car are background; train and evaluate with ``fov_only=True``, as
+            OpenPCDet's KITTI configs crop to the camera's view (issue 12 asks the same of the
+            engine's configs).
         Other options: see :class:`~cod_datasets.frame_sequence.FrameSequence`.
     """
 

@@ -9,6 +9,7 @@ import os
 import cv2
 import numpy as np
 
+from cod_core.errors import CodInputError
 from cod_core.geometry import BOX_EDGES, NEAR_PLANE, box_corners, lidar_to_rect, rect_to_image
 from cod_core.structures import Frame
 from cod_datasets.fileio import atomic_write_bytes
@@ -148,10 +149,31 @@ def render_frame_view(frame: Frame) -> np.ndarray:
     return np.concatenate([title, *panels], axis=0)
 
 
+#: Picture formats by file extension (lower case): OpenCV's encoder extension and its options.
+PICTURE_FORMATS: dict[str, tuple[str, list[int]]] = {
+    ".png": (".png", []),
+    ".jpg": (".jpg", [cv2.IMWRITE_JPEG_QUALITY, 92]),
+    ".jpeg": (".jpg", [cv2.IMWRITE_JPEG_QUALITY, 92]),
+}
+
+
+def picture_format(out: str | os.PathLike[str]) -> tuple[str, list[int]]:
+    """The encoder of ``out`` from its extension; :class:`CodInputError` for another one."""
+    suffix = os.path.splitext(os.fspath(out))[1].lower()
+    if suffix not in PICTURE_FORMATS:
+        raise CodInputError(
+            f"unknown picture format {suffix or '(no extension)'!r}; the name must end in "
+            f"{', '.join(PICTURE_FORMATS)}",
+            path=out,
+        )
+    return PICTURE_FORMATS[suffix]
+
+
 def write_frame_view(frame: Frame, out: str | os.PathLike[str]) -> None:
-    """Write :func:`render_frame_view` as a PNG file, atomically."""
+    """Write :func:`render_frame_view` as a PNG or JPEG file (by ``out``'s extension), atomically."""
+    extension, params = picture_format(out)
     picture = render_frame_view(frame)
-    ok, data = cv2.imencode(".png", picture[..., ::-1])
+    ok, data = cv2.imencode(extension, picture[..., ::-1], params)
     if not ok:  # pragma: no cover - OpenCV failure
         raise RuntimeError("could not encode the picture")
     atomic_write_bytes(out, data.tobytes())

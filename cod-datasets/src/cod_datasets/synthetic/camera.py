@@ -91,6 +91,13 @@ def _cast_scene(scene: Scene, rig: SensorRig) -> tuple[HitBuffer, list[ObjectMas
     return buf, masks
 
 
+def camera_hits(scene: Scene, rig: SensorRig) -> HitBuffer:
+    """What each pixel of ``rig``'s camera sees first: ``t (H, W)`` (depth along the rectified
+    camera's z axis; times :attr:`SensorRig.pixel_dir_norm` for metres) and ``prim (H, W)``
+    (primitive index, or ``GROUND`` / ``NO_HIT``)."""
+    return _cast_scene(scene, rig)[0]
+
+
 def _shadow_extent(rig: SensorRig) -> tuple[tuple[float, float, float, float], float]:
     """Extent ``(x_min, x_max, y_min, y_max)`` and cell size of the shadow rasters of ``rig``."""
     if rig.lidar_origin[2] > 1.0:  # a pole: a longer and wider view

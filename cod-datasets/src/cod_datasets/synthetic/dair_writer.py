@@ -19,20 +19,23 @@ import numpy as np
 from cod_datasets.fileio import atomic_write_bytes, atomic_write_text
 from cod_datasets.pcd import write_pcd
 from cod_datasets.synthetic.labels import FrameLabels, LabelRules
-from cod_datasets.synthetic.placement import PlacementCounts
 from cod_datasets.synthetic.rigs import dair_rig
-from cod_datasets.synthetic.scene import SceneOptions
+from cod_datasets.synthetic.settings import dair_scene_options
 from cod_datasets.synthetic.writer import _jsonable, frame_rng, render_frame, write_meta
 
-DAIR_COUNTS = dict(
-    cars=(8, 24),
-    parked_fraction=0.25,
-    van_fraction=0.1,
-    large_fraction=0.08,
-    pedestrians=(2, 10),
-    cyclists=(1, 5),
-    s_window=(8.0, 110.0),
-)
+#: Labelling thresholds at full resolution (1920×1080); scaled with the image.
+DAIR_LABEL_RULES = LabelRules(min_height=12.0, max_distance=150.0, min_pixels=60)
+
+
+def scaled_label_rules(image_scale: float) -> LabelRules:
+    """:data:`DAIR_LABEL_RULES` for images scaled by ``image_scale``: heights in pixels times s,
+    pixel counts times s²."""
+    base = DAIR_LABEL_RULES
+    return LabelRules(
+        min_height=base.min_height * image_scale,
+        max_distance=base.max_distance,
+        min_pixels=max(1, round(base.min_pixels * image_scale**2)),
+    )
 
 
 def calibration_error(
@@ -84,17 +87,20 @@ def write_dair_dataset(
     splits: dict[str, list[int]],
     calibration_error_deg: float = 0.5,
     calibration_error_m: float = 0.05,
+    image_scale: float = 1.0,
+    cache_key: str | None = None,
     on_frame: Callable[[int, int], None] | None = None,
     **scene_options: object,
 ) -> Path:
-    """Write a synthetic DAIR-V2X-I dataset (see the module docstring); returns ``out``."""
-    counts = {
-        **DAIR_COUNTS,
-        **{k: v for k, v in scene_options.items() if k in PlacementCounts.__dataclass_fields__},
-    }
-    rest = {k: v for k, v in scene_options.items() if k not in PlacementCounts.__dataclass_fields__}
-    options = SceneOptions.from_kwargs(viewpoint="pole", cross_prob=0.6, **{**rest, **counts})
-    rig = dair_rig()
+    """Write a synthetic DAIR-V2X-I dataset (see the module docstring); returns ``out``.
+
+    ``image_scale`` (0 < s ≤ 1) renders round(1080 s) × round(1920 s) images through intrinsics
+    scaled by s (:func:`~cod_datasets.synthetic.rigs.dair_rig`); the labelling thresholds in
+    pixels scale with it (heights by s, pixel counts by s²), so about the same objects are
+    labelled. ``cache_key`` goes to ``synthetic_meta.json``.
+    """
+    options = dair_scene_options(**scene_options)
+    rig = dair_rig(image_scale=float(image_scale))
     R_err, t_err = calibration_error(seed, calibration_error_deg, calibration_error_m)
     true_tr = rig.calib.Tr_velo_to_cam
     written_tr = np.concatenate(
@@ -112,7 +118,7 @@ def write_dair_dataset(
         )
         + "\n"
     )
-    rules = LabelRules(min_height=12.0, max_distance=150.0, min_pixels=60)
+    rules = scaled_label_rules(image_scale)
     info = []
     for index in range(frames):
         fid = f"{index:06d}"
@@ -156,6 +162,9 @@ def write_dair_dataset(
             "seed": seed,
             "split": {k: len(v) for k, v in splits.items()},
             "scene_options": _jsonable(scene_options),
+            "image_scale": float(image_scale),
+            "image_size": list(rig.image_size),
+            "cache_key": cache_key,
             "calibration_error": {
                 "rotation_deg": calibration_error_deg,
                 "translation_m": calibration_error_m,
@@ -169,4 +178,4 @@ def write_dair_dataset(
     return out
 
 
-__all__ = ["calibration_error", "write_dair_dataset"]
+__all__ = ["DAIR_LABEL_RULES", "calibration_error", "scaled_label_rules", "write_dair_dataset"]

@@ -9,6 +9,10 @@ from typing import Any
 
 from cod_core.errors import CodInputError
 
+#: Image scale of a DAIR-V2X-I set made by the ``synthetic`` dataset (what ``cod run`` uses):
+#: 960×540 images, about 3x the generation rate of full resolution (see the package README).
+DEFAULT_DAIR_IMAGE_SCALE = 0.5
+
 
 def build_synthetic(
     root: str | os.PathLike[str],
@@ -18,37 +22,63 @@ def build_synthetic(
     seed: int = 0,
     format: str = "kitti",
     generate_split: dict[str, int] | None = None,
+    image_scale: float | None = None,
     scene_options: dict[str, Any] | None = None,
     **adapter_options: Any,
 ):
     """Write ``frames`` synthetic frames to ``root`` unless it already holds that set, then read
     ``split`` with the ``kitti`` (or ``dair-v2x-i``) adapter and ``adapter_options``.
 
+    "That set" means the same :func:`~cod_datasets.synthetic.synthetic_cache_key`: every
+    generator option (format, frames, seed, split, layout and the other scene options, image
+    scale) and the generator version. ``image_scale`` defaults to
+    :data:`DEFAULT_DAIR_IMAGE_SCALE` for DAIR-V2X-I and 1 for KITTI. A folder without
+    ``synthetic_meta.json`` (written last) is an unfinished set: its dataset files are replaced.
+
     Raises:
         CodInputError: ``root`` holds a synthetic set made with other settings, or by another
             version of the generator (the same seed now gives other files).
     """
-    from cod_datasets.synthetic.writer import GENERATOR_VERSION, write_synthetic_dataset
+    from cod_datasets.synthetic.settings import GENERATOR_VERSION, synthetic_cache_key
+    from cod_datasets.synthetic.writer import write_synthetic_dataset
 
     root = Path(root)
+    options: dict[str, Any] = dict(scene_options or {})
+    if format == "dair-v2x-i":
+        options.setdefault(
+            "image_scale", DEFAULT_DAIR_IMAGE_SCALE if image_scale is None else image_scale
+        )
+    elif image_scale is not None:
+        options["image_scale"] = image_scale
+    generator = dict(format=format, frames=frames, seed=seed, split=generate_split, **options)
+    try:
+        key = synthetic_cache_key(**generator)
+    except ValueError as exc:
+        raise CodInputError(f"synthetic dataset options: {exc}", path=root) from None
     meta_path = root / "synthetic_meta.json"
-    wanted = {"format": format, "frames": frames, "seed": seed, "version": GENERATOR_VERSION}
-    if meta_path.is_file():
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
-        found = {k: meta.get(k) for k in wanted}
+    if os.path.lexists(meta_path):
+        from cod_datasets.fileio import read_file_text
+
+        try:
+            meta = json.loads(read_file_text(meta_path, "synthetic meta"))
+        except json.JSONDecodeError as exc:
+            raise CodInputError(f"not valid JSON ({exc})", path=meta_path) from None
+        wanted = {
+            "format": format,
+            "frames": frames,
+            "seed": seed,
+            "version": GENERATOR_VERSION,
+            "cache_key": key,
+        }
+        found = {k: meta.get(k) if isinstance(meta, dict) else None for k in wanted}
         if found != wanted:
             raise CodInputError(
-                f"holds a synthetic set with {found}, not {wanted}; use another folder", path=root
+                f"holds a synthetic set with {found}, not {wanted} (the cache key covers every "
+                "generator option: layout, split, scene options, image scale); use another folder",
+                path=root,
             )
     else:
-        write_synthetic_dataset(
-            out_dir=root,
-            format=format,
-            frames=frames,
-            seed=seed,
-            split=generate_split,
-            **(scene_options or {}),
-        )
+        write_synthetic_dataset(out_dir=root, overwrite=True, **generator)
     if format == "kitti":
         from cod_datasets.kitti import KittiDataset
 

@@ -11,6 +11,7 @@ from itertools import pairwise
 
 import numpy as np
 
+from cod_datasets.synthetic.near_field import NearField
 from cod_datasets.synthetic.primitives import (
     BOX,
     CYLINDER,
@@ -184,13 +185,30 @@ def _split_near(pieces: list[tuple[float, float]], s_sensor: float) -> list[tupl
 
 
 def add_background(
-    prims: PrimitiveSet, layout: RoadLayout, frame: RoadFrame, rng: np.random.Generator
+    prims: PrimitiveSet,
+    layout: RoadLayout,
+    frame: RoadFrame,
+    rng: np.random.Generator,
+    *,
+    near_field: NearField | None = None,
 ) -> list[np.ndarray]:
     """Pavements, buildings, hedges, trees and poles along both sides of the street.
+
+    With ``near_field``, a building, hedge, wall, tree or pole that would reach into it is left
+    out (a gap in the row; the random draws are the same as without it). Without (the KITTI
+    rig), nothing changes.
 
     Returns the BEV footprints (4, 2) in road coordinates of everything solid placed on the
     pavements (trees, poles), so objects are not placed through them.
     """
+
+    def keep_clear(start: int) -> bool:
+        """Drop the primitives added from ``start`` on when they reach into the near field."""
+        if near_field is not None and near_field.touches_any(prims, start):
+            prims.truncate(start)
+            return False
+        return True
+
     s0, s1 = layout.s_range
     footprints: list[np.ndarray] = []
     pieces = [(s0, s1)]
@@ -232,6 +250,7 @@ def add_background(
                     if rng.random() < 0.5:
                         facade = _FACADES[rng.integers(len(_FACADES))]
                     d_c = sign * (d_front + setback + depth / 2)
+                    start = len(prims)
                     _add_box(
                         prims,
                         frame,
@@ -244,6 +263,7 @@ def add_background(
                         color,
                         float(rng.uniform(0.2, 0.4)),
                     )
+                    keep_clear(start)
                 elif kind < 0.82:
                     height = float(rng.uniform(0.8, 2.2))
                     thick = float(rng.uniform(0.6, 1.2))
@@ -253,6 +273,7 @@ def add_background(
                         if material == Material.FOLIAGE
                         else np.array([0.55, 0.52, 0.48]) * rng.uniform(0.7, 1.1)
                     )
+                    start = len(prims)
                     _add_box(
                         prims,
                         frame,
@@ -265,6 +286,7 @@ def add_background(
                         np.clip(color, 0, 1),
                         0.2,
                     )
+                    keep_clear(start)
                 # else: an open gap (lawn or yard) — ground only.
         # Trees and poles on the pavement's outer edge.
         d_row = sign * (layout.half_width + pw - 0.5)
@@ -276,10 +298,15 @@ def add_background(
                 and abs(s - (layout.cross_s or 1e9)) > layout.cross_half_width + 2
             ):
                 r = rng.random()
+                start = len(prims)
                 if r < 0.45:
-                    footprints.append(_tree(prims, frame, s, d_row, layout.kerb_height, rng))
+                    placed = _tree(prims, frame, s, d_row, layout.kerb_height, rng)
                 elif r < 0.7:
-                    footprints.append(_pole(prims, frame, s, d_row, layout.kerb_height, rng))
+                    placed = _pole(prims, frame, s, d_row, layout.kerb_height, rng)
+                else:
+                    placed = None
+                if placed is not None and keep_clear(start):
+                    footprints.append(placed)
             s += spacing * float(rng.uniform(0.6, 1.4))
     return footprints
 

@@ -126,6 +126,11 @@ class PrimitiveSet:
     def __len__(self) -> int:
         return len(self.kind)
 
+    def truncate(self, n: int) -> None:
+        """Drop every primitive from index ``n`` on (undo the last additions)."""
+        for name in self.__dataclass_fields__:
+            del getattr(self, name)[n:]
+
     def freeze(self) -> FrozenPrimitives:
         """The primitives as numpy arrays."""
         n = len(self)

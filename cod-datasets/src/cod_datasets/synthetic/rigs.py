@@ -180,16 +180,25 @@ def dair_rig(
     focal: float = 2100.0,
     beams: int = 96,
     azimuth_steps: int = 640,
+    image_scale: float = 1.0,
 ) -> SensorRig:
     """A pole-mounted DAIR-V2X-I-like rig: camera and a forward-looking LiDAR ``pole_height`` above
     the road, the camera pitched down by ``pitch_deg``, 1920×1080 images.
+
+    ``image_scale`` (0 < s ≤ 1) renders smaller images of the same view: ``round(1080 s) ×
+    round(1920 s)`` pixels with the intrinsics scaled to match (``fx, fy, cx, cy`` times s), so
+    a point projects to s times its full-resolution pixel coordinates. ``0.5`` (960×540) renders
+    about four times faster; the LiDAR does not change.
 
     Virtual-LiDAR frame: z up, x the camera's viewing direction on the ground, ground at
     ``ground_z`` (the real DAIR frame's ground lies near -1.7 m); the sensors at
     ``(0, 0, ground_z + pole_height)``.
     """
-    h, w = 1080, 1920
-    K = np.array([[focal, 0.0, 960.0], [0.0, focal, 540.0], [0.0, 0.0, 1.0]])
+    if not 0.0 < image_scale <= 1.0:
+        raise ValueError(f"image_scale must be in (0, 1], got {image_scale}")
+    h, w = round(1080 * image_scale), round(1920 * image_scale)
+    f, cx, cy = focal * image_scale, 960.0 * image_scale, 540.0 * image_scale
+    K = np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
     pitch = np.deg2rad(pitch_deg)
     # Camera axes (x right, y down, z forward) in the virtual-LiDAR frame, pitched down.
     forward = np.array([np.cos(pitch), 0.0, -np.sin(pitch)])

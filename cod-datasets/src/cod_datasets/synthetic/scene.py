@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cod_datasets.synthetic.layout import RoadFrame, RoadLayout, add_background, sample_layout
+from cod_datasets.synthetic.near_field import near_field_of
 from cod_datasets.synthetic.objects import SceneObject, build_parts, fit_label, margin
 from cod_datasets.synthetic.parking import place_parked_cars, sample_parking_layout
 from cod_datasets.synthetic.placement import (
@@ -168,7 +169,10 @@ def build_scene(rng: np.random.Generator, rig: SensorRig, options: SceneOptions)
         layout = sample_layout(rng, cross_prob=options.cross_prob, s_range=s_range)
     frame, rig_footprint = _road_frame(rng, layout, rig, options.viewpoint)
     prims = PrimitiveSet()
-    furniture = add_background(prims, layout, frame, rng)
+    # A pole camera looks down on the street from among the roadside trees: keep its first
+    # metres of view clear (a vehicle camera looks along the road, between the rows).
+    near_field = None if vehicle else near_field_of(rig)
+    furniture = add_background(prims, layout, frame, rng, near_field=near_field)
     large = () if vehicle else ("Truck", "Bus")
     keep_out = [rig_footprint, *furniture]
     counts = options.counts

@@ -11,22 +11,43 @@ Every file is written atomically, and the same ``seed`` gives byte-identical fil
 from __future__ import annotations
 
 import json
+import shutil
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from cod_core.errors import CodInputError
 from cod_datasets.fileio import atomic_write_bytes, atomic_write_text
 from cod_datasets.synthetic.camera import render_camera
 from cod_datasets.synthetic.labels import LabelRules, kitti_label_text, make_labels
 from cod_datasets.synthetic.lidar import simulate_lidar
 from cod_datasets.synthetic.rigs import SensorRig, kitti_rig
 from cod_datasets.synthetic.scene import SceneOptions, build_scene
+from cod_datasets.synthetic.settings import (
+    FORMATS,
+    GENERATOR_VERSION,
+    resolve_split,
+    synthetic_cache_key,
+)
 
-#: Bumped whenever the same seed would give other files.
-GENERATOR_VERSION = "2"
-FORMATS = ("kitti", "dair-v2x-i")
+#: What a dataset folder may hold besides a synthetic set's own files is nothing: ``overwrite``
+#: deletes only these entries, and refuses to touch a folder holding anything else.
+DATASET_ENTRIES = frozenset(
+    {
+        "training",
+        "testing",
+        "ImageSets",
+        "image",
+        "velodyne",
+        "calib",
+        "label",
+        "data_info.json",
+        "split_data.json",
+        "synthetic_meta.json",
+    }
+)
 
 
 def png_params(level: int) -> list[int]:
@@ -53,27 +74,6 @@ def png_params(level: int) -> list[int]:
 def frame_rng(seed: int, index: int) -> np.random.Generator:
     """The generator of frame ``index`` under ``seed`` (frames are independent of each other)."""
     return np.random.default_rng(np.random.SeedSequence([int(seed), int(index), 0xC0D]))
-
-
-def resolve_split(frames: int, split: Mapping[str, int] | None) -> dict[str, list[int]]:
-    """Frame indices per split. ``None``: 80 % train, the rest val (at least one each when possible).
-
-    Raises:
-        ValueError: counts that are negative or do not add up to ``frames``.
-    """
-    if frames < 1:
-        raise ValueError(f"frames must be at least 1, got {frames}")
-    if split is None:
-        n_val = max(1, round(frames * 0.2)) if frames >= 2 else 0
-        split = {"train": frames - n_val, "val": n_val}
-    counts = {str(k): int(v) for k, v in split.items()}
-    if any(v < 0 for v in counts.values()) or sum(counts.values()) != frames:
-        raise ValueError(f"split {counts} must be non-negative counts adding up to frames={frames}")
-    out, start = {}, 0
-    for name, n in counts.items():
-        out[name] = list(range(start, start + n))
-        start += n
-    return out
 
 
 def render_frame(
@@ -117,36 +117,51 @@ def write_synthetic_dataset(
     seed: int,
     split: Mapping[str, int] | None = None,
     png_level: int = 0,
+    overwrite: bool = False,
     on_frame: Callable[[int, int], None] | None = None,
     **scene_options: object,
 ) -> Path:
     """Generate ``frames`` frames and write them in ``format``; returns the dataset root.
 
     Args:
-        out_dir: dataset root (created).
+        out_dir: dataset root (created). It must be empty or absent unless ``overwrite``.
         format: ``"kitti"`` or ``"dair-v2x-i"``.
         frames: number of frames (ids ``000000`` …).
         seed: the same seed gives byte-identical files.
         split: frames per split in id order, e.g. ``{"train": 8, "val": 2}``; a ``"test"`` split
             of a KITTI dataset goes to ``testing/`` without labels. Default: 80 % train, rest val.
         png_level: zlib level of the KITTI PNG images (:func:`png_params`; 0: not compressed).
+        overwrite: ``out_dir`` may hold a dataset (a set's folders and files only): it is
+            deleted first, so no frame of the old set is left behind. A folder holding anything
+            else is refused either way.
         on_frame: called as ``on_frame(done, total)`` after each frame is written (progress bars).
         scene_options: :class:`SceneOptions` fields and :class:`PlacementCounts` fields
             (``cars=(2, 6)``, ``pedestrians=(0, 3)``, ``cross_prob=0.5``, ...); DAIR also takes
-            ``calibration_error_deg`` and ``calibration_error_m``.
+            ``calibration_error_deg``, ``calibration_error_m`` and ``image_scale`` (0 < s ≤ 1:
+            images of round(1080 s) × round(1920 s) pixels, intrinsics scaled to match).
+
+    Raises:
+        ValueError: a bad option (before anything is written).
+        CodInputError: ``out_dir`` is a file, or holds files and ``overwrite`` is False, or
+            holds files that are not part of a dataset.
     """
-    if format not in FORMATS:
-        raise ValueError(f"unknown synthetic format {format!r}; choose one of {', '.join(FORMATS)}")
-    png_params(png_level)  # raises on a bad level before anything is written
+    key = synthetic_cache_key(  # validates every option
+        format=format, frames=frames, seed=seed, split=split, png_level=png_level, **scene_options
+    )
     out = Path(out_dir)
+    prepare_output_folder(out, overwrite=overwrite)
     splits = resolve_split(frames, split)
     if format == "dair-v2x-i":
-        if png_level:
-            raise ValueError("png_level applies to the KITTI format (DAIR images are JPEG)")
         from cod_datasets.synthetic.dair_writer import write_dair_dataset
 
         return write_dair_dataset(
-            out=out, frames=frames, seed=seed, splits=splits, on_frame=on_frame, **scene_options
+            out=out,
+            frames=frames,
+            seed=seed,
+            splits=splits,
+            cache_key=key,
+            on_frame=on_frame,
+            **scene_options,
         )
     options = SceneOptions.from_kwargs(**scene_options)
     rig = kitti_rig()
@@ -177,9 +192,61 @@ def write_synthetic_dataset(
             "split": {k: len(v) for k, v in splits.items()},
             "png_level": int(png_level),
             "scene_options": _jsonable(scene_options),
+            "cache_key": key,
         },
     )
     return out
+
+
+def prepare_output_folder(out: Path, *, overwrite: bool) -> None:
+    """Make sure ``out`` is an empty folder to write a set into (see ``overwrite`` of
+    :func:`write_synthetic_dataset`)."""
+    if out.is_symlink() and not out.exists():
+        raise CodInputError("output folder is a dangling symbolic link", path=out)
+    if out.exists() and not out.is_dir():
+        raise CodInputError("output path exists and is not a folder", path=out)
+    entries = sorted(out.iterdir()) if out.is_dir() else []
+    if not entries:
+        return
+    if not overwrite:
+        what = "a synthetic set" if (out / "synthetic_meta.json").exists() else "files"
+        raise CodInputError(
+            f"output folder already holds {what} ({', '.join(e.name for e in entries[:4])}"
+            f"{', ...' if len(entries) > 4 else ''}); choose an empty folder, or replace it "
+            "with --force (overwrite=True)",
+            path=out,
+        )
+    foreign = [
+        e.name
+        for e in entries
+        if e.name not in DATASET_ENTRIES
+        and not (e.name.startswith(".") and e.name.endswith(".tmp"))
+    ]
+    if foreign:
+        raise CodInputError(
+            f"output folder holds files that are not part of a dataset ({', '.join(foreign[:4])}"
+            f"{', ...' if len(foreign) > 4 else ''}); not deleting them: choose another folder",
+            path=out,
+        )
+    for entry in entries:
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink()
+
+
+__all__ = [
+    "DATASET_ENTRIES",
+    "FORMATS",
+    "GENERATOR_VERSION",
+    "frame_rng",
+    "png_params",
+    "prepare_output_folder",
+    "render_frame",
+    "write_kitti_frame",
+    "write_meta",
+    "write_synthetic_dataset",
+]
 
 
 def write_meta(out: Path, fields: dict[str, object]) -> None:
