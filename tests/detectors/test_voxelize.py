@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import importlib
 import math
+import os
 
 import numpy as np
 import pytest
@@ -117,7 +119,10 @@ def test_dynamic_voxelize_matches_reference(setting) -> None:
 
 
 def test_real_frame_matches_spconv_point_to_voxel(kitti_samples) -> None:
-    utils = pytest.importorskip("spconv.pytorch.utils", reason="spconv not installed")
+    if os.environ.get("COD_REQUIRE_SPCONV") == "1":  # CI (nox sets it): a missing spconv fails
+        utils = importlib.import_module("spconv.pytorch.utils")
+    else:
+        utils = pytest.importorskip("spconv.pytorch.utils", reason="spconv not installed")
     path = kitti_samples / "training" / "velodyne" / "000000.bin"
     pts = torch.from_numpy(np.fromfile(path, dtype=np.float32).reshape(-1, 4))
     for (vs, pr), max_points, max_voxels in [(PILLARS, 32, 40000), (SECOND, 5, 16000)]:
