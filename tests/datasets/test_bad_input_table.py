@@ -148,6 +148,24 @@ def test_dair_split_data_json(dair_copy, content, message):
     _assert_one_line(exc, path, message)
 
 
+@pytest.mark.parametrize(
+    "edit,message",
+    [
+        (lambda info: info + info, "frame '000000' listed twice (entries 0 and 1)"),
+        (lambda info: [{**info[0], "pointcloud_path": 7}], "'pointcloud_path' is not a path"),
+        (lambda info: [{**info[0], "image_path": None}], "'image_path' is not a path string"),
+        (lambda info: {"frames": info}, "expected a JSON list of frames"),
+    ],
+    ids=["duplicate-frame", "number-path", "null-path", "object"],
+)
+def test_dair_data_info(dair_copy, edit, message):
+    path = dair_copy / "data_info.json"
+    path.write_text(json.dumps(edit(json.loads(path.read_text()))))
+    with pytest.raises(CodInputError) as exc:
+        DairV2XIDataset(dair_copy, "train")
+    _assert_one_line(exc, path, message)
+
+
 def test_dair_split_list_not_utf8(dair_copy):
     (dair_copy / "split_data.json").unlink()
     listing = dair_copy / "ImageSets" / "train.txt"

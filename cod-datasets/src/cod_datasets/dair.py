@@ -33,7 +33,6 @@ keeps the label file's value instead of being recomputed from the box.
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -51,132 +50,22 @@ from cod_core.geometry import (
 )
 from cod_core.structures import Annotations, Frame
 from cod_datasets.augmentation import AugmentationConfig
+from cod_datasets.dair_files import (
+    CLASS_MERGE,
+    DAIR_CLASSES,
+    parse_dair_label,
+    read_dair_json,
+    read_split_lists,
+)
 from cod_datasets.fileio import (
     dataset_root,
     image_size_from_header,
-    read_file_text,
     read_id_list,
     read_image_rgb,
 )
 from cod_datasets.frame_sequence import FrameSequence
 from cod_datasets.labels import DEFAULT_CLASSES, class_labels
 from cod_datasets.pcd import read_pcd
-
-DAIR_CLASSES = (
-    "Car",
-    "Truck",
-    "Van",
-    "Bus",
-    "Pedestrian",
-    "Cyclist",
-    "Tricyclist",
-    "Motorcyclist",
-    "Barrowlist",
-    "Trafficcone",
-)
-CLASS_MERGE = {
-    "Truck": "Car",
-    "Van": "Car",
-    "Bus": "Car",
-    "Motorcyclist": "Cyclist",
-    "Tricyclist": "Cyclist",
-}
-_CANONICAL = {name.lower(): name for name in DAIR_CLASSES}
-
-
-def _read_json(path: Path, what: str) -> Any:
-    """A JSON file; a key given twice in one object is an error (``json`` keeps the last)."""
-    text = read_file_text(path, what)
-
-    def unique(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        for key, value in pairs:
-            if key in out:
-                raise CodInputError(f"key {key!r} given twice in one object", path=path)
-            out[key] = value
-        return out
-
-    try:
-        return json.loads(text, object_pairs_hook=unique)
-    except json.JSONDecodeError as exc:
-        raise CodInputError(f"not valid JSON ({exc})", path=path) from None
-
-
-_FLOAT32_MAX = float(np.finfo(np.float32).max)
-
-
-def _number(value: Any, *, key: str, path: Path, index: int) -> float:
-    """``value`` as a float that is finite and fits float32 (boxes are stored as float32)."""
-    try:
-        out = float(value)
-    except (TypeError, ValueError, OverflowError):
-        raise CodInputError(
-            f"object {index}: {key} is not a number ({value!r})", path=path
-        ) from None
-    if not np.isfinite(out):
-        raise CodInputError(f"object {index}: {key} is NaN or infinite", path=path)
-    if abs(out) > _FLOAT32_MAX:
-        raise CodInputError(
-            f"object {index}: {key} ({out:.3g}) is too large for float32", path=path
-        )
-    return out
-
-
-def _split_lists(path: Path) -> dict[str, set[str]]:
-    """``split_data.json``: an object mapping each split name to a list of frame ids."""
-    splits = _read_json(path, "split")
-    if not isinstance(splits, dict):
-        raise CodInputError(
-            f"expected a JSON object of split name -> list of frame ids, got {type(splits).__name__}",
-            path=path,
-        )
-    out = {}
-    for name, ids in splits.items():
-        if not isinstance(ids, list) or not all(isinstance(i, (str, int)) for i in ids):
-            raise CodInputError(
-                f"split {name!r} is not a list of frame ids (got {type(ids).__name__})", path=path
-            )
-        out[name] = {str(i) for i in ids}
-    return out
-
-
-def parse_dair_label(path: Path) -> list[dict[str, Any]]:
-    """The objects of a ``label/virtuallidar`` (or ``label/camera``) JSON file, values as floats."""
-    data = _read_json(path, "label")
-    if not isinstance(data, list):
-        raise CodInputError("expected a JSON list of objects", path=path)
-    out = []
-    for i, obj in enumerate(data):
-        try:
-            loc, dims, box2d = obj["3d_location"], obj["3d_dimensions"], obj.get("2d_box")
-            raw_type = str(obj["type"])
-            item = {
-                "type": _CANONICAL.get(raw_type.lower(), raw_type),
-                "center": [
-                    _number(loc[k], key=f"3d_location.{k}", path=path, index=i) for k in "xyz"
-                ],
-                "lwh": [
-                    _number(dims[k], key=f"3d_dimensions.{k}", path=path, index=i) for k in "lwh"
-                ],
-                "yaw": _number(obj["rotation"], key="rotation", path=path, index=i),
-                "truncated": _number(
-                    obj.get("truncated_state", 0), key="truncated_state", path=path, index=i
-                ),
-                "occluded": _number(
-                    obj.get("occluded_state", 0), key="occluded_state", path=path, index=i
-                ),
-                "alpha": _number(obj.get("alpha", 0), key="alpha", path=path, index=i),
-                "box2d": None
-                if box2d is None
-                else [
-                    _number(box2d[k], key=f"2d_box.{k}", path=path, index=i)
-                    for k in ("xmin", "ymin", "xmax", "ymax")
-                ],
-            }
-        except (KeyError, TypeError) as exc:
-            raise CodInputError(f"object {i} lacks key {exc}", path=path) from None
-        out.append(item)
-    return out
 
 
 class DairV2XIDataset(FrameSequence):
@@ -235,14 +124,24 @@ class DairV2XIDataset(FrameSequence):
             if not velodyne.is_dir():
                 raise CodInputError("neither data_info.json nor a velodyne folder", path=self.root)
             return {p.stem: {} for p in velodyne.glob("*.pcd")}
-        data = _read_json(info_path, "data_info")
+        data = read_dair_json(info_path, "data_info")
         if not isinstance(data, list):
             raise CodInputError("expected a JSON list of frames", path=info_path)
-        entries = {}
+        entries: dict[str, dict[str, str]] = {}
+        first: dict[str, int] = {}
         for i, entry in enumerate(data):
             if not isinstance(entry, dict) or "pointcloud_path" not in entry:
                 raise CodInputError(f"entry {i} lacks 'pointcloud_path'", path=info_path)
-            entries[str(entry.get("frame_id", Path(entry["pointcloud_path"]).stem))] = entry
+            bad = [k for k, v in entry.items() if k.endswith("_path") and not isinstance(v, str)]
+            if bad:
+                raise CodInputError(f"entry {i}: {bad[0]!r} is not a path string", path=info_path)
+            frame_id = str(entry.get("frame_id", Path(entry["pointcloud_path"]).stem))
+            if frame_id in entries:
+                raise CodInputError(
+                    f"frame {frame_id!r} listed twice (entries {first[frame_id]} and {i})",
+                    path=info_path,
+                )
+            entries[frame_id], first[frame_id] = entry, i
         return entries
 
     def _split_ids(self, ids: list[str]) -> list[str]:
@@ -251,7 +150,7 @@ class DairV2XIDataset(FrameSequence):
         if self.split == "all":
             return ids
         if os.path.lexists(split_json):
-            splits = _split_lists(split_json)
+            splits = read_split_lists(split_json)
             if self.split not in splits:
                 raise CodInputError(
                     f"no split {self.split!r} (has: {', '.join(sorted(splits))})", path=split_json
@@ -393,3 +292,6 @@ def build_dair(
 ) -> DairV2XIDataset:
     """The ``dair-v2x-i`` dataset builder registered with the plugin system."""
     return DairV2XIDataset(root, split, **options)
+
+
+__all__ = ["CLASS_MERGE", "DAIR_CLASSES", "DairV2XIDataset", "build_dair", "parse_dair_label"]
