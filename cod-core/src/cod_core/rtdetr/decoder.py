@@ -92,6 +92,8 @@ class RTDETRDecoder(nn.Module):
         num_points: deformable sampling points per head and level (4).
         num_denoising, label_noise_ratio, box_noise_scale: contrastive denoising (100, 0.5, 1.0).
         anchor_grid_size, anchor_eps: query-selection anchors (0.05, 0.01).
+        topk_invalid_anchors: upstream RT-DETR's top-k (invalid anchors not masked, ``+inf``
+            box logit), for its weights; default False.
 
     ``forward(feats, targets=None, extra=None) -> RTDETROutput`` (see :class:`RTDETROutput`).
     Denoising queries are added only in training mode and only when ``targets`` are given
@@ -115,6 +117,7 @@ class RTDETRDecoder(nn.Module):
         box_noise_scale: float = 1.0,
         anchor_grid_size: float = 0.05,
         anchor_eps: float = 0.01,
+        topk_invalid_anchors: bool = False,
     ) -> None:
         super().__init__()
         self.num_classes = num_classes
@@ -137,6 +140,7 @@ class RTDETRDecoder(nn.Module):
             num_queries=num_queries,
             grid_size=anchor_grid_size,
             eps=anchor_eps,
+            topk_invalid_anchors=topk_invalid_anchors,
         )
         self.denoising_class_embed = (
             nn.Embedding(num_classes + 1, hidden_dim, padding_idx=num_classes)

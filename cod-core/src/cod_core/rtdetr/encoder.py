@@ -25,12 +25,15 @@ __all__ = ["CSPRepLayer", "HybridEncoder", "TransformerEncoderLayer", "sincos_po
 
 
 def sincos_position_embedding(
-    height: int, width: int, dim: int, temperature: float = 10000.0
+    height: int, width: int, dim: int, temperature: float = 10000.0, *, row_first: bool = False
 ) -> Tensor:
     """Fixed 2D sine-cosine embedding ``(1, height * width, dim)`` in row-major (y, x) order.
 
     Channels are ``[sin(x ω), cos(x ω), sin(y ω), cos(y ω)]`` with ``dim / 4`` frequencies
-    ``ω_k = temperature^(-k / (dim / 4))``; ``x, y`` are cell indices.
+    ``ω_k = temperature^(-k / (dim / 4))``; ``x, y`` are cell indices. ``row_first`` puts the
+    row ``y`` in the first half, ``[sin(y ω), cos(y ω), sin(x ω), cos(x ω)]``: what upstream
+    RT-DETR computes on square maps (its grid is built ``(w, h)`` with ``ij`` indexing, which
+    scrambles non-square maps; this gives the unscrambled row-first layout there).
     """
     if dim % 4 != 0:
         raise ValueError(f"sine-cosine position embedding needs dim divisible by 4, got {dim}")
@@ -43,7 +46,8 @@ def sincos_position_embedding(
     )
     out_x = xs.reshape(-1, 1) * omega[None]
     out_y = ys.reshape(-1, 1) * omega[None]
-    return torch.cat([out_x.sin(), out_x.cos(), out_y.sin(), out_y.cos()], dim=1)[None]
+    first, second = (out_y, out_x) if row_first else (out_x, out_y)
+    return torch.cat([first.sin(), first.cos(), second.sin(), second.cos()], dim=1)[None]
 
 
 class TransformerEncoderLayer(nn.Module):
@@ -131,6 +135,8 @@ class HybridEncoder(nn.Module):
         use_encoder_idx: levels that get AIFI (``[2]``: the stride-32 map).
         num_encoder_layers: AIFI layers per such level (1).
         pe_temperature: position-embedding temperature (10000).
+        pos_embed_row_first: row coordinate in the first half of the position-embedding
+            channels, as upstream RT-DETR (for its weights); default False (column first).
         expansion: CSP hidden width ratio (0.5 for R18/R34, 1.0 for R50).
         depth_mult: RepVGG units per CSP block = ``round(3 * depth_mult)``.
         act: CCFM activation ("silu").
@@ -152,6 +158,7 @@ class HybridEncoder(nn.Module):
         expansion: float = 1.0,
         depth_mult: float = 1.0,
         act: str = "silu",
+        pos_embed_row_first: bool = False,
     ) -> None:
         super().__init__()
         if len(in_channels) != len(feat_strides):
@@ -161,6 +168,7 @@ class HybridEncoder(nn.Module):
         self.hidden_dim = hidden_dim
         self.use_encoder_idx = list(use_encoder_idx)
         self.pe_temperature = pe_temperature
+        self.pos_embed_row_first = bool(pos_embed_row_first)
         self.input_proj = nn.ModuleList(
             nn.Sequential(nn.Conv2d(c, hidden_dim, 1, bias=False), nn.BatchNorm2d(hidden_dim))
             for c in in_channels
@@ -202,13 +210,13 @@ class HybridEncoder(nn.Module):
             for _ in range(levels - 1)
         )
         self.pan_blocks = nn.ModuleList(csp() for _ in range(levels - 1))
-        self._pos_cache: dict[tuple[int, int, str], Tensor] = {}
+        self._pos_cache: dict[tuple[int, int, str, bool], Tensor] = {}
 
     def _position_embedding(self, h: int, w: int, device: torch.device) -> Tensor:
-        key = (h, w, str(device))
+        key = (h, w, str(device), self.pos_embed_row_first)
         if key not in self._pos_cache:
             self._pos_cache[key] = sincos_position_embedding(
-                h, w, self.hidden_dim, self.pe_temperature
+                h, w, self.hidden_dim, self.pe_temperature, row_first=self.pos_embed_row_first
             ).to(device)
         return self._pos_cache[key]
 

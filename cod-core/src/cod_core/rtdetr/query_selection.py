@@ -2,7 +2,9 @@
 
 Every cell of every level is an anchor box centred on the cell, ``(x + 0.5) / W,
 (y + 0.5) / H``, with side ``grid_size · 2^level`` (normalized); an anchor is valid only if
-all four numbers lie strictly inside ``(eps, 1 - eps)``. The memory goes through the encoder
+all four numbers lie strictly inside ``(eps, 1 - eps)``; invalid anchors are left out of the
+top-k (or, with ``topk_invalid_anchors`` as upstream RT-DETR, keep a ``+inf`` box logit and
+compete on their class score like the rest). The memory goes through the encoder
 output head (linear + layer norm); a class head scores each cell and a 3-layer box MLP
 refines its anchor (in logit space). The ``num_queries`` cells with the best class logit
 become the decoder's queries: their (detached) features are the content, their (detached)
@@ -34,9 +36,11 @@ def generate_anchors(
     eps: float = 0.01,
     device: torch.device | str = "cpu",
     dtype: torch.dtype = torch.float32,
+    invalid_logit: float = 0.0,
 ) -> tuple[Tensor, Tensor]:
-    """Anchor logits ``(1, S, 4)`` (inverse sigmoid of cxcywh; 0 where invalid) and the valid
-    mask ``(1, S, 1)``, levels concatenated in row-major order."""
+    """Anchor logits ``(1, S, 4)`` (inverse sigmoid of cxcywh; ``invalid_logit`` where invalid:
+    0, or upstream RT-DETR's ``inf``) and the valid mask ``(1, S, 1)``, levels concatenated in
+    row-major order."""
     anchors = []
     for level, (h, w) in enumerate(spatial_shapes):
         ys, xs = torch.meshgrid(
@@ -50,7 +54,7 @@ def generate_anchors(
     boxes = torch.cat(anchors, dim=0)[None]
     valid = ((boxes > eps) & (boxes < 1.0 - eps)).all(-1, keepdim=True)
     logits = torch.log(boxes / (1.0 - boxes))
-    return torch.where(valid, logits, torch.zeros_like(logits)), valid
+    return torch.where(valid, logits, torch.full_like(logits, invalid_logit)), valid
 
 
 @dataclass(kw_only=True)
@@ -67,7 +71,11 @@ class SelectedQueries:
 
 
 class QuerySelection(nn.Module):
-    """Encoder output head + top-k selection; ``forward(memory (B, S, D), spatial_shapes)``."""
+    """Encoder output head + top-k selection; ``forward(memory (B, S, D), spatial_shapes)``.
+
+    ``topk_invalid_anchors``: upstream RT-DETR's selection (invalid anchors get a ``+inf`` box
+    logit and are not masked out of the top-k), for its weights; default False (masked).
+    """
 
     def __init__(
         self,
@@ -77,11 +85,13 @@ class QuerySelection(nn.Module):
         num_queries: int,
         grid_size: float = 0.05,
         eps: float = 0.01,
+        topk_invalid_anchors: bool = False,
     ) -> None:
         super().__init__()
         self.num_queries = num_queries
         self.grid_size = grid_size
         self.eps = eps
+        self.topk_invalid_anchors = bool(topk_invalid_anchors)
         self.enc_output = nn.Sequential(nn.Linear(hidden_dim, hidden_dim), nn.LayerNorm(hidden_dim))
         self.enc_score_head = nn.Linear(hidden_dim, num_classes)
         self.enc_bbox_head = MLP(
@@ -101,7 +111,7 @@ class QuerySelection(nn.Module):
         self, spatial_shapes: list[tuple[int, int]], memory: Tensor
     ) -> tuple[Tensor, Tensor, int]:
         """Cached ``(anchor_logits (1, S, 4), valid (1, S, 1), number of valid anchors)``."""
-        key = (tuple(spatial_shapes), str(memory.device), memory.dtype)
+        key = (tuple(spatial_shapes), str(memory.device), memory.dtype, self.topk_invalid_anchors)
         if key not in self._anchor_cache:
             logits, valid = generate_anchors(
                 spatial_shapes,
@@ -109,6 +119,7 @@ class QuerySelection(nn.Module):
                 eps=self.eps,
                 device=memory.device,
                 dtype=memory.dtype,
+                invalid_logit=float("inf") if self.topk_invalid_anchors else 0.0,
             )
             self._anchor_cache[key] = (logits, valid, int(valid.sum()))
         return self._anchor_cache[key]
@@ -121,7 +132,7 @@ class QuerySelection(nn.Module):
                 f"{spatial_shapes}; use a larger input or fewer queries"
             )
         anchor_logits, valid, num_valid = self.anchors(spatial_shapes, memory)
-        if num_valid < self.num_queries:
+        if num_valid < self.num_queries and not self.topk_invalid_anchors:
             raise ValueError(
                 f"only {num_valid} anchors of {spatial_shapes} lie inside ({self.eps}, "
                 f"{1 - self.eps}); need num_queries={self.num_queries}"
@@ -129,8 +140,9 @@ class QuerySelection(nn.Module):
         features = self.enc_output(memory * valid.to(memory.dtype))
         class_logits = self.enc_score_head(features)
         box_logits = self.enc_bbox_head(features) + anchor_logits
-        # invalid anchors can never be chosen
-        ranking = class_logits.max(-1).values.masked_fill(~valid[..., 0], float("-inf"))
+        ranking = class_logits.max(-1).values
+        if not self.topk_invalid_anchors:  # invalid anchors can never be chosen
+            ranking = ranking.masked_fill(~valid[..., 0], float("-inf"))
         index = ranking.topk(self.num_queries, dim=1).indices
 
         def take(x: Tensor) -> Tensor:
