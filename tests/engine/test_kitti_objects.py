@@ -146,3 +146,26 @@ def test_labels_outside_the_class_list_are_an_error():
             "000000",
             ("Car",),
         )
+
+
+def test_a_tilted_camera_writes_boxes_in_the_gravity_aligned_frame():
+    from cod_core.geometry import camera_to_lidar_boxes, rotation_from_angles
+    from cod_core.kitti_objects import MAX_CAMERA_TILT, box_calibration, camera_tilt
+
+    frame = toy_frames(1, seed=4, class_names=("Car",), objects_per_frame=(4, 4))[0]
+    assert camera_tilt(frame.calib) < MAX_CAMERA_TILT  # KITTI-like: written as it is
+    assert box_calibration(frame.calib) is frame.calib
+    pitch = rotation_from_angles(np.array([np.deg2rad(25.0), 0.0, 0.0]))  # looking down
+    tr = frame.calib.Tr_velo_to_cam
+    tilted = frame.calib.with_tr_velo_to_cam(np.concatenate([pitch @ tr[:, :3],
+                                                             (pitch @ tr[:, 3])[:, None]], 1))  # fmt: skip
+    assert camera_tilt(tilted) == pytest.approx(np.deg2rad(25.0), abs=1e-3)
+    objects = frame_to_kitti(replace(frame, calib=tilted, calib_used=tilted))
+    centre = -tilted.Tr_velo_to_cam[:, :3].T @ tilted.Tr_velo_to_cam[:, 3]  # camera in LiDAR
+    ground = float(
+        np.asarray(frame.annotations.boxes3d)[0, 2] - frame.annotations.boxes3d[0, 5] / 2
+    )
+    np.testing.assert_allclose(objects.location[:, 1], centre[2] - ground, atol=1e-4)  # y: height
+    back = camera_to_lidar_boxes(objects.location, objects.dimensions, objects.rotation_y,
+                                 box_calibration(tilted))  # fmt: skip
+    np.testing.assert_allclose(back, np.asarray(frame.annotations.boxes3d, np.float64), atol=1e-4)

@@ -25,13 +25,21 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from cod_core.geometry import boxes3d_to_boxes2d, lidar_to_camera_boxes, observation_angle
+from cod_core.geometry import (
+    Calibration,
+    boxes3d_to_boxes2d,
+    lidar_to_camera_boxes,
+    observation_angle,
+)
 from cod_core.structures import ConsistentDetections, Detections2D, Detections3D, Frame
 from cod_eval.kitti_format import KittiObjects, format_kitti_lines, parse_kitti_text
 
 __all__ = [
     "DONTCARE",
+    "MAX_CAMERA_TILT",
     "as_written",
+    "box_calibration",
+    "camera_tilt",
     "detections_to_kitti",
     "exact_float64",
     "frame_to_kitti",
@@ -39,6 +47,8 @@ __all__ = [
 ]
 
 DONTCARE = "DontCare"
+#: cameras tilted further from gravity get their 3D columns in the gravity-aligned frame
+MAX_CAMERA_TILT = float(np.deg2rad(2.0))
 #: KITTI's "not given" values of the 3D fields of a line
 NO_ALPHA, NO_SIZE, NO_LOCATION, NO_ROTATION = -10.0, -1.0, -1000.0, -10.0
 
@@ -69,14 +79,36 @@ def _names(labels: np.ndarray, class_names: Sequence[str]) -> np.ndarray:
     return np.array([class_names[int(i)] for i in labels], dtype=str)
 
 
+def camera_tilt(calib: Calibration) -> float:
+    """Angle (radians) between the rectified camera's y axis and gravity (LiDAR -z)."""
+    down = calib.velo_to_rect[:3, :3] @ np.array([0.0, 0.0, -1.0])
+    return float(np.arccos(np.clip(down[1] / np.linalg.norm(down), -1.0, 1.0)))
+
+
+def box_calibration(calib: Calibration) -> Calibration:
+    """The calibration the 3D columns go through: ``calib`` itself for a camera within
+    :data:`MAX_CAMERA_TILT` of gravity (KITTI), else the gravity-aligned camera frame of
+    DESIGN.md (origin at the camera, y down along gravity, z forward horizontal, x right;
+    only the camera's yaw kept), in which cod-eval's 3D and BEV IoU hold."""
+    if camera_tilt(calib) <= MAX_CAMERA_TILT:
+        return calib
+    down = calib.velo_to_rect[:3, :3] @ np.array([0.0, 0.0, -1.0])
+    y = down / np.linalg.norm(down)
+    forward = np.array([0.0, 0.0, 1.0]) - y[2] * y
+    z = forward / np.linalg.norm(forward)
+    aligned = np.stack([np.cross(y, z), y, z])  # rows: the new axes in rectified coordinates
+    r0 = calib.R0_rect
+    return calib.with_tr_velo_to_cam(np.linalg.inv(r0) @ aligned @ r0 @ calib.Tr_velo_to_cam)
+
+
 def _camera_boxes(
     boxes3d: np.ndarray, frame: Frame
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(N, 7) LiDAR boxes → location (N, 3), dimensions (N, 3), rotation_y (N,), alpha (N,)
-    in the rectified camera frame of the frame's true calibration."""
+    in the camera frame of the frame's true calibration (:func:`box_calibration`)."""
     if frame.calib is None:
         raise ValueError(f"frame {frame.frame_id}: no calibration, so no KITTI camera boxes")
-    location, dims, ry = lidar_to_camera_boxes(boxes3d.reshape(-1, 7), frame.calib)
+    location, dims, ry = lidar_to_camera_boxes(boxes3d.reshape(-1, 7), box_calibration(frame.calib))
     alpha = observation_angle(location, ry) if len(boxes3d) else np.zeros(0)
     return location, dims, ry, alpha
 

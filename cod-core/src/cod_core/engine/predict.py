@@ -38,12 +38,18 @@ from cod_core.engine.result_files import (
 )
 from cod_core.engine.threads import set_thread_pools
 from cod_core.errors import CodInputError
+from cod_core.kitti_objects import MAX_CAMERA_TILT, camera_tilt
 from cod_eval import write_kitti_file
 from cod_eval.atomic import atomic_write_text
 
 __all__ = ["METHODS", "MethodError", "predict"]
 
 METHODS = ("cod", "projection", "matching")
+RECTIFIED_FRAME = "rectified camera of the dataset's own calibration"
+GRAVITY_FRAME = (
+    "gravity-aligned camera (origin at the camera, y down along gravity, z forward horizontal, "
+    "x right; only the camera's yaw kept), for cameras tilted more than 2 degrees"
+)
 _STAGING_PREFIX = ".predict-"
 
 
@@ -175,11 +181,14 @@ def predict(
     _clean_stale_staging(out_dir)
     staging = Path(tempfile.mkdtemp(prefix=_STAGING_PREFIX, dir=out_dir))
     started = time.time()
+    tilted = False
     try:
         with progress_bar(progress) as bar:
             task = bar.add_task(f"predict {method}", total=len(frames), info="")
             for batch, ground_truth in batches(loader):
                 detections = predictor(batch)
+                tilted |= any(c is not None and camera_tilt(c) > MAX_CAMERA_TILT
+                              for c in batch.calib)  # fmt: skip
                 for frame, det, gt in zip(batch_frames(batch), detections, ground_truth):
                     write_result_frame(staging, frame, det, class_names)
                     if gt is not None:
@@ -205,7 +214,7 @@ def predict(
                 data_root=str(data["root"]),
                 split=split,
                 frames=len(frames),
-                camera_frame="rectified camera of the dataset's own calibration",
+                camera_frame=GRAVITY_FRAME if tilted else RECTIFIED_FRAME,
                 ground_truth=LABEL_DIR,
                 seconds=round(time.time() - started, 3),
                 versions=package_versions(),
