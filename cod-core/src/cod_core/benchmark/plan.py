@@ -157,8 +157,22 @@ def choose_budget(settings: RunSettings) -> Budget:
     return budget if epochs is None else budget.scaled_to_epochs(epochs)
 
 
-def make_plan(settings: RunSettings) -> RunPlan:
-    """The trainings and predictions of one run."""
+def detector_is_trainable(detector: str, preset: str) -> bool:
+    """Whether the registered detector has parameters to train (a non-learned plugin, such as
+    the example's ``bev-cluster``, has none)."""
+    from cod_core.plugins import get_detector
+
+    model = get_detector(detector).build(preset, CLASS_NAMES)
+    return any(p.requires_grad for p in model.parameters())
+
+
+def make_plan(settings: RunSettings, *, detector_trainable: bool = True) -> RunPlan:
+    """The trainings and predictions of one run.
+
+    A detector without parameters (``detector_trainable`` False) is not trained alone: the
+    projection and matching baselines then use COD's 3D branch, which is the same non-learned
+    detector.
+    """
     budget = choose_budget(settings)
     trainings = [
         Training(
@@ -168,14 +182,18 @@ def make_plan(settings: RunSettings) -> RunPlan:
             steps=budget.cod_steps,
             description=f"COD ({settings.detector} + RT-DETR image head), paper-noise augmentation",
         ),
-        Training(
-            name="lidar",
-            kind="lidar",
-            calibration_noise="none",
-            steps=budget.lidar_steps,
-            description=f"{settings.detector} alone (the projection and matching baselines)",
-        ),
     ]
+    if detector_trainable:
+        trainings.append(
+            Training(
+                name="lidar",
+                kind="lidar",
+                calibration_noise="none",
+                steps=budget.lidar_steps,
+                description=f"{settings.detector} alone (the projection and matching baselines)",
+            )
+        )
+    baseline_model = "lidar" if detector_trainable else "cod"
     if not settings.shared_image_head:
         trainings.insert(
             1,
@@ -205,7 +223,7 @@ def make_plan(settings: RunSettings) -> RunPlan:
             Prediction(
                 name=f"projection-{noise}",
                 method="projection",
-                model="lidar",
+                model=baseline_model,
                 image_model=None,
                 noise=noise,
                 label="projection",
@@ -215,7 +233,7 @@ def make_plan(settings: RunSettings) -> RunPlan:
             Prediction(
                 name=f"matching-{noise}",
                 method="matching",
-                model="lidar",
+                model=baseline_model,
                 image_model=image_model,
                 noise=noise,
                 label="matching",
@@ -255,6 +273,11 @@ def make_plan(settings: RunSettings) -> RunPlan:
             else "a separate RT-DETR trained on the same frames"
         )
     )
+    if not detector_trainable:
+        notes.append(
+            f"{settings.detector} has no parameters: it is not trained alone; the projection and "
+            "matching baselines use COD's 3D branch, the same non-learned detector"
+        )
     return RunPlan(
         settings=settings,
         budget=budget,

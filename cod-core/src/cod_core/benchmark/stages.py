@@ -169,11 +169,14 @@ class BenchmarkRun:
             if self.dir.is_done(marker):
                 continue
             out_dir = self.training_dir(training.name)
-            if not self.resume and (out_dir / "checkpoints" / "last.pt").is_file():
+            unfinished = (out_dir / "checkpoints" / "last.pt").is_file()
+            if unfinished and not self.resume:
                 self.console.print(
                     f"[yellow]{training.name}: an unfinished training is in {out_dir}; starting it "
                     "again (pass --resume to continue it)[/yellow]"
                 )
+            elif unfinished:
+                self.console.print(f"{training.name}: continuing the interrupted training")
             jobs.append(
                 Job(
                     name=training.name,
@@ -181,7 +184,7 @@ class BenchmarkRun:
                     kwargs={
                         "config": self.training_config(training, data),
                         "out_dir": str(out_dir),
-                        "resume": self.resume,
+                        "resume": self.resume and unfinished,
                         "done_file": str(self.dir.marker_path(marker)),
                     },
                 )

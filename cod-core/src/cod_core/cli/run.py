@@ -39,12 +39,14 @@ def _print_paths(outputs: dict, console) -> None:
 
 def _run_one(settings, out: Path, resume: bool, console):
     from cod_core.benchmark.claims import Verdict
-    from cod_core.benchmark.plan import make_plan
+    from cod_core.benchmark.plan import detector_is_trainable, make_plan
     from cod_core.benchmark.report import print_results
     from cod_core.benchmark.stages import BenchmarkRun
     from cod_core.benchmark.tables import TableData
 
-    plan = make_plan(settings)
+    plan = make_plan(
+        settings, detector_trainable=detector_is_trainable(settings.detector, settings.preset)
+    )
     run = BenchmarkRun(plan=plan, root=out, resume=resume)
     outputs = run.run()
     # printed from report.json, so a second call over a finished run shows the same tables
