@@ -79,10 +79,11 @@ def run_train_benchmark(
     preset: str = "tiny",
     steps: int = 5,
     warmup: int = 2,
+    frames: int = BENCH_FRAMES,
     progress: Progress | None = None,
 ) -> list[dict[str, Any]]:
     """One row per detector: ``step_fps`` (frames/s of a training step), ``step_ms`` (median),
-    ``loader_fps`` (the DataLoader with the config's workers), ``loader_ratio``."""
+    ``loader_fps`` (the DataLoader with the config's workers), ``ratio`` (loader / step)."""
     from cod_core.engine.config import load_run_config
     from cod_core.engine.data import build_dataset
     from cod_core.engine.models import build_model, input_size
@@ -102,20 +103,20 @@ def run_train_benchmark(
                 progress(done, len(names), f"{name} ({kind}, {preset})")
             config = load_run_config(preset, overrides=[
                 f"model.kind={kind}", f"model.detector={name}", f"data.root='{data_root}'",
-                f"data.options.frames={BENCH_FRAMES}", "data.dataset=synthetic",
+                f"data.options.frames={frames}", "data.dataset=synthetic",
             ])  # fmt: skip
             set_thread_pools(config["runtime"]["threads"])
-            frames = build_dataset(config, "train", train=True)
-            step_fps, step_ms = _step_rate(config, frames, steps=steps, warmup=warmup)
+            dataset = build_dataset(config, "train", train=True)
+            step_fps, step_ms = _step_rate(config, dataset, steps=steps, warmup=warmup)
             workers = config["runtime"]["num_workers"]
             size = input_size(build_model(config))
-            loader_fps = _loader_rate(frames, batch_size=config["optimization"]["batch_size"],
+            loader_fps = _loader_rate(dataset, batch_size=config["optimization"]["batch_size"],
                                       input_size=size, workers=workers,
                                       batches=max(steps, 4))  # fmt: skip
             rows.append({"detector": name, "kind": kind, "preset": preset,
                          "batch": config["optimization"]["batch_size"], "step_ms": step_ms,
                          "step_fps": step_fps, "loader_fps": loader_fps,
-                         "loader_ratio": loader_fps / step_fps, "workers": workers,
+                         "ratio": loader_fps / step_fps, "workers": workers,
                          "threads": torch.get_num_threads()})  # fmt: skip
         if progress is not None:
             progress(len(names), len(names), "done")
@@ -143,6 +144,6 @@ def bench_train_command(detectors, kind, preset, data_root, quick) -> None:
                                                  kind=kind, preset=preset,
                                                  steps=3 if quick else 5, progress=progress),
             title=f"training step vs data loader ({kind}, {preset}; frames/s)",
-            columns=["detector", "kind", "batch", "step_ms", "step_fps", "loader_fps",
-                     "loader_ratio", "workers", "threads"],
+            columns=["detector", "batch", "step_ms", "step_fps", "loader_fps", "ratio",
+                     "workers"],
         )  # fmt: skip
