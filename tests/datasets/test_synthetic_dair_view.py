@@ -53,17 +53,19 @@ def _check_frames(seed: int, indices: range, image_scale: float) -> None:
     assert not bad, f"frames (index, labelled, occluder share, material): {bad}"
 
 
-def test_near_field_clear_fast():
-    """Frames 10–19 of seed 0 held two canopy views before the fix (frame 15: nothing but
-    leaves, 0 objects; frame 18: 41 % of the image one canopy a few metres away)."""
-    _check_frames(0, range(10, 20), image_scale=0.5)
+def test_near_field_clear_100_frames_half_resolution():
+    """The issue's bar on a 100-frame set at the ``cod run`` resolution (about 12 s of CPU).
+
+    21 of these frames failed it before the near field was kept clear: frame 15 showed nothing
+    but leaves (0 objects), frame 18 one canopy a few metres away over 41 % of the image.
+    """
+    _check_frames(0, range(100), image_scale=0.5)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("image_scale", [1.0, 0.5])
-def test_near_field_clear_100_frames(image_scale):
-    """The issue's bar on a 100-frame set (21 of these frames failed it before the fix)."""
-    _check_frames(0, range(100), image_scale=image_scale)
+def test_near_field_clear_100_frames_full_resolution():
+    """The same at 1920×1080 (about a minute of CPU)."""
+    _check_frames(0, range(100), image_scale=1.0)
 
 
 def test_near_field_geometry():
