@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -18,6 +20,15 @@ def train_job(*, config: dict[str, Any], out_dir: str, resume: bool, done_file: 
     from cod_core.engine import train
 
     start = time.perf_counter()
+    devices = int(config["runtime"]["devices"])
+    if devices > 1:
+        steps = _train_distributed(
+            config=config, out_dir=Path(out_dir), resume=resume, devices=devices
+        )
+        atomic_write_json(
+            Path(done_file), {"seconds": round(time.perf_counter() - start, 3), "steps": steps}
+        )
+        return
     result = train(config, out_dir=Path(out_dir), resume=resume, progress=False)
     if result.interrupted:
         raise KeyboardInterrupt
@@ -32,6 +43,30 @@ def train_job(*, config: dict[str, Any], out_dir: str, resume: bool, done_file: 
             else str(result.best_checkpoint),
         },
     )
+
+
+def _train_distributed(*, config: dict[str, Any], out_dir: Path, resume: bool, devices: int) -> int:
+    """``devices`` processes under torchrun (``python -m cod_core.engine.train``, the command
+    ``cod train --devices N`` runs) on the resolved config; returns the steps trained."""
+    from cod_core.benchmark.run_directory import atomic_write_text
+    from cod_core.engine import dump_toml
+
+    config_file = atomic_write_text(out_dir / "run_config.toml", dump_toml(config))
+    command = [
+        sys.executable, "-m", "torch.distributed.run", "--standalone",
+        f"--nproc-per-node={devices}", "-m", "cod_core.engine.train", "--config", str(config_file),
+        "--out", str(out_dir), "--no-progress", *(["--resume"] if resume else []),
+    ]  # fmt: skip
+    status = subprocess.call(command)
+    if status == 130:
+        raise KeyboardInterrupt
+    if status != 0:
+        raise RuntimeError(
+            f"torchrun training exited with status {status} (log: {out_dir / 'log.jsonl'})"
+        )
+    from cod_core.benchmark.progress import last_step
+
+    return last_step(out_dir / "log.jsonl")
 
 
 def predict_jobs(*, predictions: list[dict[str, Any]]) -> None:

@@ -55,9 +55,9 @@ BUDGETS: dict[str, Budget] = {
     "tiny": Budget(
         train_frames=160,
         val_frames=40,
-        cod_steps=700,
-        image_steps=700,
-        lidar_steps=500,
+        cod_steps=1200,
+        image_steps=1000,
+        lidar_steps=700,
         batch_size=2,
     ),
     "quick": Budget(

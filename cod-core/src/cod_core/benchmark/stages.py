@@ -30,10 +30,11 @@ class SettingsMismatchError(CodInputError):
 
 
 def parallel_slots(plan: RunPlan) -> int:
-    """Child processes side by side: two on a CPU (one per core), one on a GPU."""
+    """Child processes side by side: two on a CPU (one per core); one on a GPU, or when each
+    training is itself ``--devices N`` processes."""
     import torch
 
-    return 1 if torch.cuda.is_available() else 2
+    return 1 if torch.cuda.is_available() or plan.settings.devices > 1 else 2
 
 
 class BenchmarkRun:

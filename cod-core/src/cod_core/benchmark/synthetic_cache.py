@@ -33,7 +33,7 @@ def synthetic_key(options: Mapping[str, Any]) -> str:
 
     own = getattr(synthetic, "synthetic_cache_key", None)
     if own is not None:
-        return str(own(**options))
+        return f"{options.get('format', 'kitti')}-{own(**options)}"
     payload = {"generator_version": synthetic.GENERATOR_VERSION, **options}
     digest = hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()
     return f"{options.get('format', 'kitti')}-v{synthetic.GENERATOR_VERSION}-{digest[:16]}"

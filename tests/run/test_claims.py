@@ -1,0 +1,88 @@
+"""The PASS / FAIL rules of the benchmark's claims and floors, on hand-made score dicts."""
+
+from __future__ import annotations
+
+from cod_core.benchmark.claims import dair_verdicts, kitti_verdicts
+from cod_core.benchmark.plan import CLASS_NAMES, NOISE_SETTINGS
+
+
+def _scores(bbox_car: float, ap3d_car: float, cp: float) -> dict:
+    """A PredictionScores.to_dict()-shaped dict: Car moderate Bbox (strict) and 3D (loose)."""
+
+    def kitti(bbox, ap3d):
+        per_class = {
+            c: {"bbox": {"R40": [0.0, bbox if c == "Car" else 0.0, 0.0]},
+                "3d": {"R40": [0.0, ap3d if c == "Car" else 0.0, 0.0]}}
+            for c in CLASS_NAMES
+        }  # fmt: skip
+        return {"kitti": per_class, "mAP": {}}
+
+    return {
+        "kitti_strict": kitti(bbox_car, -1.0),
+        "kitti_loose": kitti(-1.0, ap3d_car),
+        "cp": {"cp": {c: {"cp": cp} for c in CLASS_NAMES}},
+    }
+
+
+def _run(**by_prediction) -> dict:
+    base = {
+        f"{m}-{n}": _scores(0.0, 0.0, 0.0)
+        for m in ("cod", "projection", "matching")
+        for n in NOISE_SETTINGS
+    }
+    base.update(by_prediction)
+    return base
+
+
+def _verdicts(scores) -> dict:
+    return {v.key: v for v in kitti_verdicts(scores)}
+
+
+def test_every_claim_passes_and_fails_on_its_own_numbers():
+    good = _run(
+        **{
+            "cod-paper": _scores(60.0, 75.0, 50.0),
+            "projection-paper": _scores(40.0, 76.0, 10.0),
+            "matching-paper": _scores(40.0, 76.0, 49.9),
+            "cod-none": _scores(62.0, 74.0, 60.0),
+            "projection-none": _scores(71.9, 76.9, 60.0),
+        }
+    )
+    verdicts = _verdicts(good)
+    assert all(v.passed for v in verdicts.values()), [v for v in verdicts.values() if not v.passed]
+    assert "x1.50" in verdicts["noisy_bbox_ratio"].numbers
+
+    bad = dict(good)
+    bad["projection-paper"] = _scores(40.1, 76.0, 10.0)  # ratio just under 1.5
+    bad["matching-paper"] = _scores(40.0, 76.0, 50.1)  # matching's CP above COD's
+    bad["projection-none"] = _scores(72.1, 77.1, 60.0)  # bbox gap 10.1, 3D gap 3.1
+    verdicts = _verdicts(bad)
+    assert [k for k, v in verdicts.items() if not v.passed] == [
+        "noisy_bbox_ratio",
+        "noisy_cp",
+        "clean_bbox_gap",
+        "joint_3d_gap",
+    ]
+
+
+def test_floors_are_the_issue_numbers():
+    at_floor = _verdicts(_run(**{"cod-none": _scores(60.0, 70.0, 0.0)}))
+    below = _verdicts(_run(**{"cod-none": _scores(59.9, 69.9, 0.0)}))
+    assert at_floor["floor_bbox"].passed and at_floor["floor_3d"].passed
+    assert not below["floor_bbox"].passed and not below["floor_3d"].passed
+
+
+def test_zero_everywhere_does_not_pass_the_ratio_claim():
+    assert not _verdicts(_run())["noisy_bbox_ratio"].passed
+
+
+def test_dair_collapse_needs_twice_the_projection():
+    scores = _run(
+        **{"cod-none": _scores(30.0, 0.0, 5.0), "projection-none": _scores(15.0, 0.0, 1.0)}
+    )
+    assert {v.key: v.passed for v in dair_verdicts(scores)} == {
+        "dair_projection_collapse": True,
+        "dair_cp": True,
+    }
+    scores["projection-none"] = _scores(15.1, 0.0, 1.0)
+    assert not dair_verdicts(scores)[0].passed
