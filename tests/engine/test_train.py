@@ -11,6 +11,7 @@ import torch
 from cod_core.engine import CheckpointError, build_model, load_checkpoint, train
 from cod_core.engine.checkpoint import read_checkpoint
 from cod_core.engine.optim import LearningRateFactor, parameter_groups
+from cod_core.errors import CodInputError
 from cod_core.fusion import build_image_detector
 
 
@@ -98,6 +99,8 @@ def test_resume_reaches_the_uninterrupted_weights(run_config, tmp_path, ema):
 
 def test_resume_refuses_another_detector_and_damaged_files(run_config, tmp_path):
     train(run_config("optimization.max_steps=1"), out_dir=tmp_path, progress=False)
+    with pytest.raises(CodInputError, match="already holds a run"):  # never overwritten
+        train(run_config("optimization.max_steps=1"), out_dir=tmp_path, progress=False)
     other = run_config("optimization.max_steps=2", "model.detector=second")
     with pytest.raises(CheckpointError, match="another model: detector is 'pointpillars'"):
         train(other, out_dir=tmp_path, progress=False, resume=True)

@@ -132,8 +132,12 @@ def train_command(config_file, preset, sets, out, resume, devices, print_config,
         sys.exit(_launch_distributed(devices, _strip_devices(_forwarded_argv())))
     from cod_core.engine import train
 
-    with input_errors():
-        result = train(config, out_dir=out, resume=resume, progress=not no_progress)
+    try:
+        with input_errors():
+            result = train(config, out_dir=out, resume=resume, progress=not no_progress)
+    except KeyboardInterrupt:  # a second Ctrl-C: stop at once, the last checkpoint stays
+        click.echo(f"aborted; the last checkpoint in {out}/checkpoints is kept", err=True)
+        sys.exit(130)
     if int(os.environ.get("RANK", "0")) != 0:
         return
     if result.interrupted:

@@ -48,6 +48,7 @@ from cod_core.engine.models import build_model, input_size, model_identity
 from cod_core.engine.optim import build_optimizer, build_scheduler
 from cod_core.engine.progress import RunLog, progress_bar
 from cod_core.engine.threads import set_thread_pools
+from cod_core.errors import CodInputError
 from cod_eval.atomic import atomic_write_text
 
 __all__ = ["TrainResult", "seed_everything", "train"]
@@ -318,15 +319,22 @@ def train(
     writes files.
 
     Raises:
-        CodInputError (ConfigError, CheckpointError, FrameLoadError): one-line input errors.
+        CodInputError (ConfigError, CheckpointError, FrameLoadError): one-line input errors;
+            also ``out_dir`` holding a run already when not ``resume``.
     """
     out_dir = Path(out_dir)
+    last = out_dir / "checkpoints" / "last.pt"
+    if not resume and last.exists():
+        raise CodInputError("already holds a run (checkpoints/last.pt): resume it or use another "
+                            "folder", path=out_dir)  # fmt: skip
     runtime = config["runtime"]
     set_thread_pools(runtime["threads"])
     context = setup_distributed(runtime["device"])
     run = _Run(config, out_dir, context)
     if resume:
         run.resume()
+    elif context.is_main and (out_dir / "log.jsonl").exists():
+        (out_dir / "log.jsonl").unlink()  # a run that died before its first checkpoint
     if context.is_main:
         atomic_write_text(out_dir / "config.toml", dump_toml(config))
     stop = _StopRequest()
