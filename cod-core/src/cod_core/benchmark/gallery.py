@@ -37,7 +37,10 @@ def detections_as_annotations(
     result_file: Path, frame: Frame, *, min_score: float = DRAW_SCORE
 ) -> tuple[Annotations, np.ndarray]:
     """A result file's lines with score >= ``min_score`` as :class:`Annotations` (LiDAR boxes
-    through the frame's true calibration, bbox columns as 2D boxes) and their line numbers (ids)."""
+    back through the camera frame the 3D columns were written in — the true calibration, or its
+    gravity-aligned frame for a tilted camera such as DAIR's — bbox columns as 2D boxes) and
+    their line numbers (ids)."""
+    from cod_core.kitti_objects import box_calibration
     from cod_eval import read_kitti_file
 
     if not result_file.is_file():
@@ -45,7 +48,10 @@ def detections_as_annotations(
     objects = read_kitti_file(result_file, kind="result")
     keep = np.flatnonzero(np.asarray(objects.score) >= min_score)
     boxes3d = camera_to_lidar_boxes(
-        objects.location[keep], objects.dimensions[keep], objects.rotation_y[keep], frame.calib
+        objects.location[keep],
+        objects.dimensions[keep],
+        objects.rotation_y[keep],
+        box_calibration(frame.calib),
     ).astype(np.float32)
     n = len(keep)
     names = [f"{objects.names[i]} {objects.score[i]:.2f}" for i in keep]
