@@ -15,16 +15,26 @@ below the prefix; the neck differs:
 
 OpenPCDet's ``global_step`` buffer has no counterpart. Sparse-conv weights are KRSC
 ``(out, k, k, in)`` on both sides (spconv ≥ 2.2). The first PFN layer's input columns are in
-another order: see :func:`openpcdet_vfe_columns`.
+another order: see :func:`openpcdet_vfe_columns`, applied on load by
+:func:`openpcdet_value_transforms`.
 """
 
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 
-from torch import nn
+from torch import Tensor, nn
 
-__all__ = ["OPENPCDET_ONLY_KEYS", "openpcdet_key_map", "openpcdet_vfe_columns"]
+from cod_detectors.models.detector_openpcdet_keys import anchor_head_class_keys
+
+__all__ = [
+    "OPENPCDET_ONLY_KEYS",
+    "openpcdet_class_head_keys",
+    "openpcdet_key_map",
+    "openpcdet_value_transforms",
+    "openpcdet_vfe_columns",
+]
 
 #: OpenPCDet state-dict keys with no counterpart in our model
 OPENPCDET_ONLY_KEYS = ("global_step",)
@@ -81,3 +91,31 @@ def openpcdet_vfe_columns(
     if with_distance:
         columns.append(3 + num_point)
     return columns
+
+
+def openpcdet_class_head_keys(model: nn.Module) -> frozenset[str]:
+    """Our keys whose shape follows the class count: the anchor head's convolutions (the
+    ``kitti`` preset; OpenPCDet's KITTI PillarNet is anchor-based), none for a centre head."""
+    if getattr(model, "dense_head", None) != "anchor":
+        return frozenset()
+    return anchor_head_class_keys(model)
+
+
+def openpcdet_value_transforms(model: nn.Module) -> dict[str, Callable[[Tensor], Tensor]]:
+    """``{our key: OpenPCDet tensor -> our tensor}`` where the layouts differ: the first PFN
+    layer's weight ``(C_out, C_in)``, whose input columns :func:`openpcdet_vfe_columns` reorders.
+    """
+    encoder = model.encoder
+    columns = openpcdet_vfe_columns(
+        use_absolute_xyz=encoder.use_absolute_xyz,
+        use_cluster_xyz=encoder.use_cluster_xyz,
+        with_distance=encoder.with_distance,
+        in_channels=encoder.in_channels,
+    )
+
+    def reorder(weight: Tensor) -> Tensor:
+        if weight.ndim != 2 or weight.shape[1] != len(columns):
+            return weight  # not this encoder's layout: left for the shape check to report
+        return weight[:, columns]
+
+    return {"encoder.pfn_layers.0.linear.weight": reorder}
