@@ -6,6 +6,7 @@ generated sets is keyed by it; ``synthetic_meta.json`` records it as ``cache_key
 """
 
 from cod_datasets.synthetic.settings import (
+    DEFAULT_DAIR_IMAGE_SCALE,
     FORMATS,
     GENERATOR_VERSION,
     generator_settings,
@@ -14,6 +15,7 @@ from cod_datasets.synthetic.settings import (
 from cod_datasets.synthetic.writer import write_synthetic_dataset
 
 __all__ = [
+    "DEFAULT_DAIR_IMAGE_SCALE",
     "FORMATS",
     "GENERATOR_VERSION",
     "generator_settings",

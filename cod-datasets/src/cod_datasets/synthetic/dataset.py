@@ -8,10 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from cod_core.errors import CodInputError
-
-#: Image scale of a DAIR-V2X-I set made by the ``synthetic`` dataset (what ``cod run`` uses):
-#: 960×540 images, about 3x the generation rate of full resolution (see the package README).
-DEFAULT_DAIR_IMAGE_SCALE = 0.5
+from cod_datasets.synthetic.settings import DEFAULT_DAIR_IMAGE_SCALE
 
 
 def build_synthetic(

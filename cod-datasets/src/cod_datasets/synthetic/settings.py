@@ -23,6 +23,11 @@ from cod_datasets.synthetic.scene import SceneOptions
 GENERATOR_VERSION = "3"
 FORMATS = ("kitti", "dair-v2x-i")
 
+#: Image scale of the DAIR-V2X-I sets ``cod run`` and the ``synthetic`` dataset make: 960×540
+#: images, about 2.5-3x the generation rate of full resolution (see the package README).
+#: ``write_synthetic_dataset`` itself defaults to full resolution (DAIR's 1920×1080).
+DEFAULT_DAIR_IMAGE_SCALE = 0.5
+
 #: Object counts of the DAIR-V2X-I scenes (a wider, longer view than KITTI's).
 DAIR_COUNTS: dict[str, Any] = dict(
     cars=(8, 24),
@@ -144,6 +149,7 @@ def synthetic_cache_key(**options: Any) -> str:
 
 __all__ = [
     "DAIR_COUNTS",
+    "DEFAULT_DAIR_IMAGE_SCALE",
     "FORMATS",
     "GENERATOR_VERSION",
     "dair_scene_options",
