@@ -124,6 +124,8 @@ def read_upstream_state(
                 f"entry {key!r}{where} is a {type(value).__name__}, not a tensor", path=path
             )
         tensors[key] = value
+    if not tensors:
+        raise WeightsError(f"no tensors under [{entry}]" if entry else "no tensors", path=path)
     found = hint or _guess_source(list(tensors))
     if source == "auto":
         if found is None:
