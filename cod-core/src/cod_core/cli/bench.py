@@ -111,8 +111,30 @@ def bench_rtdetr(quick: bool) -> None:
     )
 
 
+@click.command("cod")
+@click.option("--quick", is_flag=True, help="Fewer repetitions (4 runs), tiny preset only.")
+@click.option("--detector", default="pointpillars", show_default=True, help="3D detector name.")
+def bench_cod(quick: bool, detector: str) -> None:
+    """COD forward latency vs the same 3D detector and RT-DETR run separately (overhead %)."""
+    from cod_core.errors import UnknownPluginError
+    from cod_core.fusion.benchmark import run_benchmark
+
+    presets = ("tiny",) if quick else ("tiny", "kitti")
+    try:
+        run_and_print(
+            lambda progress: run_benchmark(
+                detector=detector, presets=presets, quick=quick, progress=progress
+            ),
+            title="COD vs detector + RT-DETR separately, CPU (median of alternating runs)",
+            columns=["name", "queries", "cod_ms", "separate_ms", "overhead_%", "runs"],
+        )
+    except UnknownPluginError as error:
+        raise click.ClickException(str(error)) from None
+
+
 def make_bench_group() -> click.Group:
     """A new ``bench`` group holding the core benchmarks (plugins add theirs to it)."""
     group = click.Group("bench", help="Speed benchmarks (CPU unless stated).")
     group.add_command(bench_rtdetr)
+    group.add_command(bench_cod)
     return group

@@ -6,8 +6,8 @@ collated to the preset's input size; eval mode, no grad. ``cod`` times
 ``ConsistencyDetector.forward`` (detector → LiDAR queries → RT-DETR encode/decode with the extra
 queries → consistent detections); ``separate`` times the model's own 3D detector forward plus
 its RT-DETR forward without extra queries plus RT-DETR's post-processing. The two are timed
-alternately (so machine load hits both alike); each figure is the median of the runs, and the
-overhead is ``cod / separate - 1``. An untrained detector finds nothing, which would hide
+alternately, in ABBA order (so machine load and caches favour neither); each figure is the
+median of the runs, and the overhead is ``cod / separate - 1`` of the medians. An untrained detector finds nothing, which would hide
 the queries' cost: its forward runs as usual but its detections are replaced by the frames'
 ground-truth boxes (score 0.9), 5–8 per frame, in both timings; the number of LiDAR queries
 per sample is reported.
@@ -78,8 +78,9 @@ def _figure(*, detector: str, preset: str, batch_size: int, warmup: int, runs: i
         cod()
         separate()
     cod_ms, separate_ms = [], []
-    for _ in range(runs):
-        for fn, times in ((cod, cod_ms), (separate, separate_ms)):
+    for run in range(runs):
+        pair = [(cod, cod_ms), (separate, separate_ms)]
+        for fn, times in pair if run % 2 == 0 else pair[::-1]:  # ABBA: no order bias
             start = time.perf_counter()
             fn()
             times.append((time.perf_counter() - start) * 1000.0)
@@ -89,14 +90,13 @@ def _figure(*, detector: str, preset: str, batch_size: int, warmup: int, runs: i
     cod_median, separate_median = statistics.median(cod_ms), statistics.median(separate_ms)
     height, width = model.input_size
     return {
-        "name": f"{model.name} {preset}",
+        "name": f"{model.name} {preset} {width}x{height}",
         "preset": preset,
-        "input_wxh": f"{width}x{height}",
         "batch": batch_size,
-        "lidar_queries": "/".join(str(int(q)) for q in per_sample),
+        "queries": "/".join(str(int(q)) for q in per_sample),
         "cod_ms": round(cod_median, 1),
         "separate_ms": round(separate_median, 1),
-        "overhead_pct": round(100.0 * (cod_median / separate_median - 1.0), 1),
+        "overhead_%": round(100.0 * (cod_median / separate_median - 1.0), 1),
         "runs": runs,
         "threads": torch.get_num_threads(),
     }
@@ -110,9 +110,9 @@ def run_benchmark(
     quick: bool = False,
     progress: Callable[[int, int, str], None] | None = None,
 ) -> list[dict]:
-    """One dict per preset (see the module docstring). ``quick``: 1 warm-up and 3 runs
-    (else 2 and 9). ``progress(done, total, label)`` before each figure and at the end."""
-    warmup, runs = (1, 3) if quick else (2, 9)
+    """One dict per preset (see the module docstring). ``quick``: 1 warm-up and 4 runs
+    (else 2 and 12). ``progress(done, total, label)`` before each figure and at the end."""
+    warmup, runs = (1, 4) if quick else (2, 12)
     records = []
     for done, preset in enumerate(presets):
         if progress is not None:

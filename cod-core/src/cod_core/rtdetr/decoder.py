@@ -29,6 +29,20 @@ __all__ = ["RTDETRDecoder", "TransformerDecoderLayer"]
 _PADDED_EXTRA_BOX = (0.5, 0.5, 0.1, 0.1)
 
 
+def _additive_mask(mask: Tensor | None, *, heads: int, dtype: torch.dtype) -> Tensor | None:
+    """The bool "may not attend" mask as nn.MultiheadAttention's additive float mask (0 or
+    -inf; a float mask runs about twice as fast on CPU as a bool one), ``(N, N)`` or, from a
+    batched ``(B, N, N)`` mask, ``(B * heads, N, N)``; None when nothing is masked (then the
+    attention takes its unmasked fast path)."""
+    if mask is None or not bool(mask.any()):
+        return None
+    if mask.ndim == 3:
+        mask = mask.repeat_interleave(heads, dim=0)
+    return torch.zeros(mask.shape, dtype=dtype, device=mask.device).masked_fill_(
+        mask, float("-inf")
+    )
+
+
 class TransformerDecoderLayer(nn.Module):
     """Post-norm layer: self-attention, multi-scale deformable cross-attention, ReLU FFN.
 
@@ -243,8 +257,7 @@ class RTDETRDecoder(nn.Module):
             policy="separate" if extra is None else extra.policy,
             device=memory.device,
         )
-        if mask is not None and mask.ndim == 3:
-            mask = mask.repeat_interleave(self.nhead, dim=0)
+        mask = _additive_mask(mask, heads=self.nhead, dtype=memory.dtype)
 
         hidden, all_logits, all_boxes = self._run_layers(
             torch.cat(contents, dim=1), torch.cat(references, dim=1), memory, shapes, mask
