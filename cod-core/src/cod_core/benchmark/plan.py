@@ -50,14 +50,16 @@ class Budget:
 
 
 #: Default budgets per preset (``quick`` is the smoke look; its numbers are not the benchmark).
-#: The tiny numbers were chosen by measurement on a synthetic set of another seed (see README).
+#: tiny: every model gets the same number of steps, so that "COD vs the detector trained alone"
+#: and "COD vs a separate RT-DETR" compare equal training; the count was chosen by measurement
+#: on a synthetic set of another seed (``--data-seed 1``), never on the reported validation frames.
 BUDGETS: dict[str, Budget] = {
     "tiny": Budget(
         train_frames=160,
         val_frames=40,
         cod_steps=1200,
-        image_steps=1000,
-        lidar_steps=700,
+        image_steps=1200,
+        lidar_steps=1200,
         batch_size=2,
     ),
     "quick": Budget(

@@ -2,8 +2,9 @@
 
 Each job is a module-level function called in a fresh interpreter; its exception becomes a
 one-line message in ``<workdir>/<job>.error`` and a :class:`JobFailedError` in the parent. On Ctrl-C
-the parent stops every child it started (by its own process handles) and re-raises, so only the
-artefacts the jobs already finished (written atomically) stay behind.
+(or a failed job) the parent stops every child it started, by its own process handles: SIGTERM,
+which a training answers by saving its checkpoint after the current step, then SIGKILL after a
+grace period; only artefacts written atomically stay behind.
 """
 
 from __future__ import annotations
@@ -16,6 +17,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+#: how long a stopped child may take to save its checkpoint before it is killed
+STOP_GRACE_SECONDS = 60.0
 
 
 class JobFailedError(RuntimeError):
@@ -104,8 +108,12 @@ def run_jobs(
             if running:
                 time.sleep(poll_seconds)
     finally:
+        # SIGTERM: the engine's training stops after its current step and saves its checkpoint
         for _job, process in running.values():
             if process.exitcode is None:
                 process.terminate()
         for _job, process in running.values():
-            process.join(timeout=10)
+            process.join(timeout=STOP_GRACE_SECONDS)
+            if process.exitcode is None:
+                process.kill()
+                process.join()
