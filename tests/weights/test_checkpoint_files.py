@@ -15,6 +15,10 @@ from cod_core.weights import WeightsError, load_upstream_weights
 KITTI_CLASSES = ("Car", "Pedestrian", "Cyclist")
 
 
+class _TrainingArguments:
+    """An arbitrary object, as some checkpoints pickle beside the weights."""
+
+
 @pytest.fixture(scope="module")
 def pointpillars() -> torch.nn.Module:
     return get_detector("pointpillars").build("kitti", class_names=KITTI_CLASSES)
@@ -98,3 +102,13 @@ def test_weights_for_the_wrong_model_or_source(pointpillars, random_upstream_sta
     assert "cannot tell whether these are RT-DETR or OpenPCDet weights" in _error(
         pointpillars, anonymous
     )
+
+
+def test_checkpoint_with_pickled_objects_is_refused_in_one_line(
+    tmp_path: Path, pointpillars
+) -> None:
+    path = tmp_path / "with_args.pth"
+    torch.save({"model_state": {"w": torch.zeros(1)}, "args": _TrainingArguments()}, path)
+    message = _error(pointpillars, path)
+    assert message.startswith(f"{path}: holds objects that torch.load(weights_only=True) refuses")
+    assert "_TrainingArguments" in message

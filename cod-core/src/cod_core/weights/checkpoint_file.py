@@ -7,6 +7,7 @@ are read with ``torch.load(weights_only=True)`` on the CPU.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from os import PathLike
@@ -54,7 +55,19 @@ def _load_file(path: Path) -> Any:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many types for a damaged or foreign file
         text = str(err).strip()
-        detail = text.splitlines()[0] if text else type(err).__name__
+        unsupported = re.search(r"Unsupported global: GLOBAL (\S+)", text)
+        if unsupported:
+            raise WeightsError(
+                "holds objects that torch.load(weights_only=True) refuses to unpickle "
+                f"({unsupported.group(1)}); save only the weights (e.g. torch.save("
+                "{'model_state': ckpt['model_state']}, NEW_PATH)) and load that",
+                path=path,
+            ) from None
+        unpickler = re.search(r"WeightsUnpickler error:\s*([^\n]+)", text)
+        if unpickler:
+            detail = unpickler.group(1).strip()
+        else:
+            detail = text.splitlines()[0] if text else type(err).__name__
         raise WeightsError(
             f"not a readable torch checkpoint (corrupt, truncated, or not saved by torch.save?): "
             f"{detail[:160]}",
