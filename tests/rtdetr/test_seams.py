@@ -95,3 +95,22 @@ def test_under_torch_distributed_counts_are_averaged_and_empty_batches_pad(tmp_p
         dist.destroy_process_group()
     out = model(torch.rand(1, 3, 64, 128), empty)
     assert out.denoising is None
+
+
+def test_attention_mask_is_additive_and_absent_when_nothing_is_masked() -> None:
+    from cod_core.rtdetr.decoder import _additive_mask
+
+    assert _additive_mask(torch.zeros(4, 4, dtype=torch.bool), heads=2, dtype=torch.float32) is None
+    assert _additive_mask(None, heads=2, dtype=torch.float32) is None
+    bool_mask = torch.zeros(2, 3, 3, dtype=torch.bool)
+    bool_mask[1, 0, 2] = True
+    additive = _additive_mask(bool_mask, heads=2, dtype=torch.float32)
+    assert additive.shape == (4, 3, 3)
+    assert torch.isinf(additive[2:, 0, 2]).all() and additive[:2].eq(0).all()
+    # the same attention as the bool mask
+    attention = torch.nn.MultiheadAttention(8, 2, batch_first=True).eval()
+    x = torch.randn(2, 3, 8)
+    with torch.no_grad():
+        expected, _ = attention(x, x, x, attn_mask=bool_mask.repeat_interleave(2, dim=0))
+        got, _ = attention(x, x, x, attn_mask=additive)
+    torch.testing.assert_close(got, expected)
