@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 import torch
 
@@ -161,6 +163,9 @@ def test_missing_unexpected_mismatched_and_strict_shapes(random_upstream_state) 
     assert [m.key for m in report.shape_mismatched] == ["backbone_2d.blocks.1.0.weight"]
     assert report.shape_mismatched[0].upstream_shape == (256, 256, 3, 3)
     assert not report.complete
+    logged = json.loads(json.dumps(report.as_dict()))
+    assert logged["shape_mismatched"][0]["upstream_shape"] == [256, 256, 3, 3]
+    assert logged["missing"] == report.missing and logged["complete"] is False
     torch.testing.assert_close(model.state_dict()["backbone_2d.blocks.1.0.weight"], before)
     text = report.summary()
     assert "Missing: 1 (backbone_2d.deblocks.1.1.running_mean)" in text

@@ -87,6 +87,22 @@ class LoadReport:
         nothing of the checkpoint left over."""
         return not (self.missing or self.unexpected or self.shape_mismatched)
 
+    def as_dict(self) -> dict[str, Any]:
+        """The report as JSON-serializable data (for a log line)."""
+        data = {name: getattr(self, name) for name in self.__dataclass_fields__}
+        data["shape_mismatched"] = [
+            {
+                "key": m.key,
+                "upstream_key": m.upstream_key,
+                "upstream_shape": list(m.upstream_shape),
+                "model_shape": list(m.model_shape),
+            }
+            for m in self.shape_mismatched
+        ]
+        data["class_counts"] = None if self.class_counts is None else list(self.class_counts)
+        data["complete"] = self.complete
+        return data
+
     def summary(self) -> str:
         """One paragraph for a log: what was loaded from where, and every exception."""
         total = len(self.loaded) + len(self.missing) + len(self.reinitialized)
