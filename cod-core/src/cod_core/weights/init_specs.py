@@ -13,6 +13,7 @@ A spec is ``ROLE=PATH`` or ``ROLE:SPCONV_LAYOUT=PATH``:
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from torch import nn
@@ -27,17 +28,13 @@ __all__ = ["InitSpec", "apply_init_specs", "merge_model_overrides", "parse_init_
 _SOURCES = {"image": "rtdetr", "lidar": "openpcdet"}
 
 
+@dataclass(frozen=True, kw_only=True)
 class InitSpec:
-    """One parsed ``--init`` spec: ``role`` (``"image"``/``"lidar"``), ``path``,
-    ``spconv_layout``."""
+    """One parsed ``--init`` spec."""
 
-    __slots__ = ("path", "role", "spconv_layout")
-
-    def __init__(self, *, role: str, path: str, spconv_layout: str = "spconv2") -> None:
-        self.role, self.path, self.spconv_layout = role, path, spconv_layout
-
-    def __repr__(self) -> str:
-        return f"InitSpec(role={self.role!r}, path={self.path!r}, spconv_layout={self.spconv_layout!r})"
+    role: str  #: "image" or "lidar"
+    path: str
+    spconv_layout: str = "spconv2"
 
 
 def parse_init_spec(spec: str) -> InitSpec:
