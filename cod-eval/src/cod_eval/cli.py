@@ -7,23 +7,25 @@ installed (see :mod:`cod_eval.cod_plugin`).
 from __future__ import annotations
 
 import json
-import math
-import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
 
 import click
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from cod_eval import __version__
-from cod_eval.atomic import check_dir_target, check_file_target
+from cod_eval.cli_checks import (
+    check_targets,
+    clean_errors,
+    finite_threshold,
+    print_messages,
+    write_reports,
+)
 from cod_eval.kitti_classes import DEFAULT_CLASSES, DIFFICULTIES, METRICS, normalize_classes
 from cod_eval.kitti_columns import KittiFormatError
-from cod_eval.kitti_dirs import NoResultsWarning, list_frame_ids, read_split
-from cod_eval.results import CPResult, KittiResult
+from cod_eval.kitti_dirs import list_frame_ids, read_split
 
 __all__ = ["cp_command", "kitti_command", "main"]
 
@@ -71,96 +73,6 @@ def _progress(console: Console, n: int) -> Iterator[Callable[[int, int], None] |
         yield update
 
 
-def _os_error_line(err: OSError) -> str:
-    """``FILE: problem`` for an OSError (``[Errno 13] Permission denied: 'x'`` → ``x: ...``)."""
-    if err.filename is None:
-        return err.strerror or str(err)
-    where = f"{err.filename} -> {err.filename2}" if err.filename2 else str(err.filename)
-    return f"{where}: {err.strerror or err}"
-
-
-class _Collected:
-    """What the evaluation block left behind: no-result warnings and numpy's complaints."""
-
-    def __init__(self) -> None:
-        self.no_results: list[str] = []
-        self.numeric: list[str] = []
-
-
-@contextmanager
-def _clean_errors() -> Iterator[_Collected]:
-    """Turn input and file errors into one-line click errors; record warnings instead of
-    letting them reach stderr (the caller prints them as one line each)."""
-    collected = _Collected()
-    try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            yield collected
-    except (KittiFormatError, ValueError) as err:
-        raise click.ClickException(str(err)) from None
-    except OSError as err:
-        raise click.ClickException(_os_error_line(err)) from None
-    for item in caught:
-        if issubclass(item.category, NoResultsWarning):
-            collected.no_results.append(str(item.message))
-        elif (
-            issubclass(item.category, RuntimeWarning) and str(item.message) not in collected.numeric
-        ):
-            collected.numeric.append(str(item.message))
-
-
-def _print_messages(result: KittiResult | CPResult, collected: _Collected) -> None:
-    """The result's messages and numpy's warnings as one ``Warning:`` line each; exit 1
-    (after them) when no frame has a result file."""
-    for message in result.messages:
-        if message not in collected.no_results:
-            click.echo(f"Warning: {message}", err=True)
-    for message in collected.numeric:
-        click.echo(
-            f"Warning: numpy reported {message!r} during evaluation (extreme input values?)",
-            err=True,
-        )
-    if collected.no_results:
-        raise click.ClickException(collected.no_results[0])
-
-
-def _check_targets(
-    json_out: Path | None, md_out: Path | None, plot_dir: Path | None = None
-) -> None:
-    """Fail before any work when a report cannot be written (or matplotlib is missing)."""
-    try:
-        for path in (json_out, md_out):
-            if path is not None:
-                check_file_target(path)
-        if plot_dir is not None:
-            check_dir_target(plot_dir)
-    except OSError as err:
-        raise click.ClickException(_os_error_line(err)) from None
-    if plot_dir is not None:
-        from cod_eval.plots import PlotUnavailableError, require_matplotlib
-
-        try:
-            require_matplotlib()
-        except PlotUnavailableError as err:
-            raise click.ClickException(str(err)) from None
-
-
-def _write_reports(write: Callable[[], Any]) -> None:
-    try:
-        write()
-    except OSError as err:
-        raise click.ClickException(_os_error_line(err)) from None
-
-
-def _finite_threshold(
-    ctx: click.Context, param: click.Parameter, value: float | None
-) -> float | None:
-    if value is not None and not math.isfinite(value):
-        raise click.BadParameter(f"must be a finite number, got {value}")
-    return value
-
-
-# Paths are checked by the loaders and _check_targets (exit 1, one line), not by click.
 _gt_arg = click.argument("gt_label_dir", type=click.Path(path_type=Path), metavar="GT_LABEL_DIR")
 _res_arg = click.argument("result_dir", type=click.Path(path_type=Path), metavar="RESULT_DIR")
 _split_opt = click.option(
@@ -238,11 +150,11 @@ def kitti_command(
         raise click.BadParameter(
             f"unknown metric(s) {', '.join(bad)}; use {', '.join(METRICS)}", param_hint="--metrics"
         )
-    _check_targets(json_out, md_out, plot_dir)
+    check_targets(json_out, md_out, plot_dir)
     console = Console(stderr=True)
     variant = "R40" if r40 else "R11"
     with (
-        _clean_errors() as collected,
+        clean_errors() as collected,
         _progress(console, _count_frames(gt_label_dir, split)) as on_frame,
     ):
         result = evaluate_kitti(
@@ -254,7 +166,7 @@ def kitti_command(
             overlaps=overlaps,
             on_frame=on_frame,
         )
-    _print_messages(result, collected)
+    print_messages(result, collected)
 
     def write() -> None:
         if json_out:
@@ -266,7 +178,7 @@ def kitti_command(
 
             write_pr_curves(result, plot_dir)
 
-    _write_reports(write)
+    write_reports(write)
     out = Console()
     for table in kitti_tables(result, variant=variant):
         out.print(table)
@@ -283,7 +195,7 @@ def kitti_command(
     "--score-threshold",
     type=float,
     default=None,
-    callback=_finite_threshold,
+    callback=finite_threshold,
     help="Drop result lines scoring below this (a finite number).",
 )
 @click.option(
@@ -317,10 +229,10 @@ def cp_command(
     from cod_eval.evaluate import evaluate_cp
     from cod_eval.report import cp_tables, write_json, write_markdown
 
-    _check_targets(json_out, md_out)
+    check_targets(json_out, md_out)
     console = Console(stderr=True)
     with (
-        _clean_errors() as collected,
+        clean_errors() as collected,
         _progress(console, _count_frames(gt_label_dir, split)) as on_frame,
     ):
         result = evaluate_cp(
@@ -334,7 +246,7 @@ def cp_command(
             difficulty=difficulty,
             on_frame=on_frame,
         )
-    _print_messages(result, collected)
+    print_messages(result, collected)
 
     def write() -> None:
         if json_out:
@@ -342,7 +254,7 @@ def cp_command(
         if md_out:
             write_markdown(md_out, result)
 
-    _write_reports(write)
+    write_reports(write)
     out = Console()
     for table in cp_tables(result):
         out.print(table)
@@ -356,7 +268,7 @@ def bench_command(fixture_dir: Path, frames: int, repeats: int) -> None:
     """Time the full protocol + CP on FIXTURE_DIR (label_2/, results/data/) tiled to --frames."""
     from cod_eval.benchmark import run_benchmark
 
-    with _clean_errors():
+    with clean_errors():
         report = run_benchmark(fixture_dir, n_frames=frames, repeats=repeats)
     click.echo(json.dumps(report, indent=2))
 
