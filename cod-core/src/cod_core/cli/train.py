@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -19,6 +20,8 @@ Examples:
   cod train --image-only --data-root data/synth --out runs/rtdetr
   cod train --config my_run.toml --set optimization.lr=2e-4 --out runs/lr2e-4
   cod train --out runs/pp --resume                     # continue after Ctrl-C
+  cod train --preset kitti --dataset kitti --data-root /path/to/KITTI --out runs/cod \
+      --init image=rtdetr_r18vd_dec3_6x_coco_from_paddle.pth --init lidar=pointpillar_7728.pth
   cod train --preset kitti --dataset kitti --data-root /path/to/KITTI --devices 8 --out runs/k
 
 \b
@@ -48,6 +51,8 @@ def _overrides(**options: object) -> list[str]:
     for name, key in mapping.items():
         if options.get(name) is not None:
             put(key, options[name])
+    if options.get("init"):
+        sets.append(f"model.init={json.dumps(list(options['init']))}")
     if options.get("image_only"):
         put("model.kind", "image")
     if options.get("lidar_only"):
@@ -101,6 +106,9 @@ def _strip_devices(argv: list[str]) -> list[str]:
 @click.option("--lidar-only", is_flag=True, help="Train a bare 3D detector (model.kind=lidar).")
 @click.option("--calib-noise", default=None,
               help="Training calibration noise: none|paper|rot|trans or rot=RAD,trans=M.")  # fmt: skip
+@click.option("--init", multiple=True, metavar="ROLE=PATH",
+              help="Upstream weights first: image=RTDETR.pth, lidar=OPENPCDET.pth "
+                   "(lidar:spconv1=PATH for spconv 1.x checkpoints).")  # fmt: skip
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="Override a config key.")
 @click.option("--out", type=click.Path(path_type=Path), default=Path("runs/train"),
               show_default=True, help="Run folder (checkpoints/, log.jsonl, config.toml).")  # fmt: skip

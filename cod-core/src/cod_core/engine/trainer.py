@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 import torch.distributed as dist
+from rich.console import Console
 from torch import nn
 
 from cod_core.engine.batchnorm import recalibrate_batchnorm
@@ -63,6 +64,8 @@ class TrainResult:
     history: list[dict[str, Any]] = field(default_factory=list)
     steps: int = 0
     interrupted: bool = False
+    #: one line per ``model.init`` spec: what was loaded, and every exception
+    init_summaries: list[str] = field(default_factory=list)
 
 
 def seed_everything(seed: int) -> None:
@@ -133,13 +136,17 @@ def _any_rank(context: DistContext, flag: bool) -> bool:
 class _Run:
     """State of one training run (built by :func:`train`)."""
 
-    def __init__(self, config: Mapping[str, Any], out_dir: Path, context: DistContext) -> None:
-        self.config, self.out_dir, self.context = config, out_dir, context
+    def __init__(
+        self, config: Mapping[str, Any], out_dir: Path, context: DistContext, *, resume: bool
+    ) -> None:
+        self.config = copy_module(dict(config))
+        self.out_dir, self.context = out_dir, context
         opt, runtime = config["optimization"], config["runtime"]
         self.kind = config["model"]["kind"]
         self.class_names = tuple(config["model"]["class_names"])
         seed_everything(int(config["seed"]))
         model = build_model(config)  # first: a bad model config fails before any data work
+        self.init_reports = [] if resume else self._load_init_weights(model)
         self.train_frames = self._dataset(config["data"]["train_split"], train=True)
         if runtime["sync_bn"] and context.distributed:
             if context.device.type != "cuda":
@@ -182,6 +189,19 @@ class _Run:
         self._val_frames = None
         #: (step, weights) of the last evaluated model (EMA and precise BN applied)
         self.inference: tuple[int, dict[str, torch.Tensor] | None] = (-1, None)
+
+    def _load_init_weights(self, model: nn.Module) -> list[Any]:
+        """``model.init`` upstream weights into ``model``; the options they need (RT-DETR's
+        upstream-compatible mode) go into the run config's ``model.overrides``."""
+        specs = list(self.config["model"]["init"])
+        if not specs:
+            return []
+        from cod_core.weights import apply_init_specs, merge_model_overrides
+
+        reports = apply_init_specs(model, specs)
+        model_table = self.config["model"]
+        model_table["overrides"] = merge_model_overrides(model_table["overrides"], reports)
+        return reports
 
     def _dataset(self, split: str, *, train: bool):
         """The split's dataset; rank 0 first (a synthetic set is generated on first use)."""
@@ -330,13 +350,19 @@ def train(
     runtime = config["runtime"]
     set_thread_pools(runtime["threads"])
     context = setup_distributed(runtime["device"])
-    run = _Run(config, out_dir, context)
+    run = _Run(config, out_dir, context, resume=resume)
+    config = run.config  # with the options upstream weights need
     if resume:
         run.resume()
     elif context.is_main and (out_dir / "log.jsonl").exists():
         (out_dir / "log.jsonl").unlink()  # a run that died before its first checkpoint
     if context.is_main:
         atomic_write_text(out_dir / "config.toml", dump_toml(config))
+    for report in run.init_reports:
+        run.log.write({"type": "init", "target": report.target, "path": report.path,
+                       "complete": report.complete, "summary": report.summary()})  # fmt: skip
+        if progress and context.is_main:
+            Console(stderr=True).print(report.summary(), highlight=False)
     stop = _StopRequest()
     interrupted = False
     log_every = runtime["log_every"]
@@ -399,4 +425,5 @@ def train(
         history=run.history,
         steps=run.step,
         interrupted=interrupted,
+        init_summaries=[r.summary() for r in run.init_reports],
     )
