@@ -87,8 +87,7 @@ def train_cod(
         if on_step is not None:
             on_step(step, history[-1])
     if detector_params:
-        bn_frames = [dataclasses.replace(f) for f in frames]
-        recalibrate_batchnorm(model.detector3d, bn_frames, batch_size=batch_size)
+        recalibrate_batchnorm(model.detector3d, frames, batch_size=batch_size)
     model.eval()
     return history
 
