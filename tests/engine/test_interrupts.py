@@ -46,12 +46,15 @@ def _train_lines(out: Path) -> int:
     return log.read_text().count('"type": "train"') if log.is_file() else 0
 
 
-def test_ctrl_c_then_resume_equals_an_uninterrupted_run(synthetic_root, tmp_path):
+@pytest.mark.parametrize(
+    "signum", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)]
+)
+def test_ctrl_c_then_resume_equals_an_uninterrupted_run(synthetic_root, tmp_path, signum):
     out = tmp_path / "cut"
     process = subprocess.Popen(_train_args(synthetic_root, out), env=ENV, text=True,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
     _wait_for(lambda: _train_lines(out) >= 3, "three logged steps", process)
-    process.send_signal(signal.SIGINT)
+    process.send_signal(signum)
     _, err = process.communicate(timeout=TIMEOUT)
     assert process.returncode == 130, err
     assert "stopped at step" in err and "--resume" in err and "Traceback" not in err

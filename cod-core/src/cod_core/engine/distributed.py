@@ -10,7 +10,7 @@ from typing import Any
 import torch
 import torch.distributed as dist
 
-__all__ = ["DistContext", "gather_to_rank0", "setup_distributed"]
+__all__ = ["DistContext", "any_rank", "gather_to_rank0", "mean_over_ranks", "setup_distributed"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -74,3 +74,23 @@ def gather_to_rank0(context: DistContext, items: list[Any]) -> list[Any] | None:
     if not context.is_main:
         return None
     return [item for part in gathered for item in part]
+
+
+def mean_over_ranks(context: DistContext, values: dict[str, float]) -> dict[str, float]:
+    """The mean of each value over the ranks (the loss of the global batch)."""
+    if not context.distributed:
+        return values
+    keys = sorted(values)
+    tensor = torch.tensor([values[k] for k in keys], dtype=torch.float64, device=context.device)
+    dist.all_reduce(tensor)
+    tensor /= context.world
+    return {k: float(v) for k, v in zip(keys, tensor.tolist())}
+
+
+def any_rank(context: DistContext, flag: bool) -> bool:
+    """Whether ``flag`` is set on any rank (so that all ranks stop together)."""
+    if not context.distributed:
+        return flag
+    value = torch.tensor([1.0 if flag else 0.0], device=context.device)
+    dist.all_reduce(value)
+    return bool(value.item() > 0)

@@ -15,11 +15,9 @@ from __future__ import annotations
 
 import math
 import random
-import signal
-import threading
 import time
 from collections.abc import Mapping
-from contextlib import contextmanager, nullcontext
+from contextlib import nullcontext
 from copy import deepcopy as copy_module
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,7 +25,6 @@ from typing import Any
 
 import numpy as np
 import torch
-import torch.distributed as dist
 from rich.console import Console
 from torch import nn
 
@@ -42,12 +39,13 @@ from cod_core.engine.checkpoint import (
 )
 from cod_core.engine.config import ConfigError, dump_toml
 from cod_core.engine.data import FrameOrder, batches, build_dataset, frame_loader
-from cod_core.engine.distributed import DistContext, setup_distributed
+from cod_core.engine.distributed import DistContext, any_rank, mean_over_ranks, setup_distributed
 from cod_core.engine.ema import ModelEMA
 from cod_core.engine.evaluation import auto_metric, evaluate_model, metric_value
 from cod_core.engine.models import build_model, input_size, model_identity
 from cod_core.engine.optim import build_optimizer, build_scheduler
 from cod_core.engine.progress import RunLog, progress_bar
+from cod_core.engine.signals import StopRequest
 from cod_core.engine.threads import set_thread_pools
 from cod_core.errors import CodInputError
 from cod_eval.atomic import atomic_write_text
@@ -75,30 +73,6 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-class _StopRequest:
-    """Ctrl-C / SIGTERM set a flag the loop checks between steps; a second Ctrl-C aborts."""
-
-    def __init__(self) -> None:
-        self.requested: str | None = None
-
-    def __call__(self, signum: int, _frame: Any) -> None:
-        if self.requested is not None and signum == signal.SIGINT:
-            raise KeyboardInterrupt
-        self.requested = signal.Signals(signum).name
-
-    @contextmanager
-    def installed(self):
-        if threading.current_thread() is not threading.main_thread():
-            yield self
-            return
-        previous = {s: signal.signal(s, self) for s in (signal.SIGINT, signal.SIGTERM)}
-        try:
-            yield self
-        finally:
-            for s, handler in previous.items():
-                signal.signal(s, handler)
-
-
 class _LossForward(nn.Module):
     """The model's total loss and its detached parts (what DDP wraps)."""
 
@@ -112,25 +86,6 @@ class _LossForward(nn.Module):
             raise RuntimeError("the model returned no losses: do the training frames have labels?")
         total = sum(losses.values())
         return total, {k: v.detach() for k, v in losses.items()}
-
-
-def _mean_over_ranks(context: DistContext, values: dict[str, float]) -> dict[str, float]:
-    """The mean of each value over the ranks (the loss of the global batch)."""
-    if not context.distributed:
-        return values
-    keys = sorted(values)
-    tensor = torch.tensor([values[k] for k in keys], dtype=torch.float64, device=context.device)
-    dist.all_reduce(tensor)
-    tensor /= context.world
-    return {k: float(v) for k, v in zip(keys, tensor.tolist())}
-
-
-def _any_rank(context: DistContext, flag: bool) -> bool:
-    if not context.distributed:
-        return flag
-    value = torch.tensor([1.0 if flag else 0.0], device=context.device)
-    dist.all_reduce(value)
-    return bool(value.item() > 0)
 
 
 class _Run:
@@ -363,7 +318,7 @@ def train(
                        "complete": report.complete, "summary": report.summary()})  # fmt: skip
         if progress and context.is_main:
             Console(stderr=True).print(report.summary(), highlight=False)
-    stop = _StopRequest()
+    stop = StopRequest()
     interrupted = False
     log_every = runtime["log_every"]
     frames_per_step = run.batch_size * context.world
@@ -387,7 +342,7 @@ def train(
             for batch in batches(loader):
                 loss, parts = run.train_step(batch)
                 if run.step % log_every == 0 or run.step == run.total_steps:
-                    mean = _mean_over_ranks(context, {**parts, "__total__": loss})
+                    mean = mean_over_ranks(context, {**parts, "__total__": loss})
                     loss = mean.pop("__total__")
                     parts = {k: mean[k] for k in parts}
                     now = time.perf_counter()
@@ -401,7 +356,7 @@ def train(
                     bar.update(task, info=f"loss={loss:.3f} {shown} {fps:.1f} fr/s")
                 bar.update(task, completed=run.step)
                 wanted = stop.requested is not None or run.step == stop_at_step
-                if _any_rank(context, wanted):
+                if any_rank(context, wanted):
                     interrupted = True
                     break
                 if run.step >= run.total_steps:
