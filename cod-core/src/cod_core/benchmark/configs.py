@@ -46,11 +46,15 @@ def training_overrides(*, plan: RunPlan, training: Training, data: dict[str, Any
     return [f"{key}={_toml_value(v)}" for key, v in values.items()]
 
 
+def config_base(plan: RunPlan) -> str:
+    """The engine's built-in config the trainings start from."""
+    return "kitti" if plan.settings.preset == "kitti" else "tiny"
+
+
 def training_config(*, plan: RunPlan, training: Training, data: dict[str, Any]) -> dict[str, Any]:
     """The resolved engine config of one training."""
     from cod_core.engine import load_run_config
 
-    base = "kitti" if plan.settings.preset == "kitti" else "tiny"
     return load_run_config(
-        base, overrides=training_overrides(plan=plan, training=training, data=data)
+        config_base(plan), overrides=training_overrides(plan=plan, training=training, data=data)
     )

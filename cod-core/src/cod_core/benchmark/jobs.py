@@ -11,14 +11,18 @@ from typing import Any
 from cod_core.benchmark.run_directory import atomic_write_json
 
 
-def train_job(*, config: dict[str, Any], out_dir: str, resume: bool, done_file: str) -> None:
+def train_job(
+    *, base: str, overrides: list[str], out_dir: str, resume: bool, done_file: str
+) -> None:
     """Train one model with the engine; ``done_file`` records the result when it finished.
 
     A training the engine stopped early (Ctrl-C, SIGTERM) leaves its checkpoint for ``--resume``
     and no ``done_file``; the job then exits as interrupted.
     """
-    from cod_core.engine import train
+    from cod_core.engine import load_run_config, train
 
+    # resolved here, by the engine code this process trains with
+    config = load_run_config(base, overrides=overrides)
     start = time.perf_counter()
     devices = int(config["runtime"]["devices"])
     if devices > 1:

@@ -16,6 +16,7 @@ from typing import Any
 
 from rich.console import Console
 
+from cod_core.benchmark.configs import config_base, training_overrides
 from cod_core.benchmark.plan import CLASS_NAMES, RunPlan, Training
 from cod_core.benchmark.processes import Job, run_jobs
 from cod_core.benchmark.progress import JobProgress, frame_progress
@@ -170,6 +171,7 @@ class BenchmarkRun:
             if self.dir.is_done(marker):
                 continue
             out_dir = self.training_dir(training.name)
+            self.training_config(training, data)  # a bad config fails here, in one line
             unfinished = (out_dir / "checkpoints" / "last.pt").is_file()
             if unfinished and not self.resume:
                 self.console.print(
@@ -183,7 +185,10 @@ class BenchmarkRun:
                     name=training.name,
                     function="cod_core.benchmark.jobs:train_job",
                     kwargs={
-                        "config": self.training_config(training, data),
+                        "base": config_base(self.plan),
+                        "overrides": training_overrides(
+                            plan=self.plan, training=training, data=data
+                        ),
                         "out_dir": str(out_dir),
                         "resume": self.resume and unfinished,
                         "done_file": str(self.dir.marker_path(marker)),
