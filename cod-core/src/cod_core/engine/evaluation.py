@@ -26,7 +26,14 @@ from cod_eval import evaluate_cp_frames, evaluate_kitti_frames
 from cod_eval.kitti_classes import DIFFICULTIES, SUPPORTED_CLASSES
 from cod_eval.kitti_format import KittiObjects
 
-__all__ = ["auto_metric", "batch_frames", "evaluate_model", "metrics_of", "result_objects"]
+__all__ = [
+    "auto_metric",
+    "batch_frames",
+    "check_metric_name",
+    "evaluate_model",
+    "metrics_of",
+    "result_objects",
+]
 
 
 def auto_metric(kind: str) -> str:
@@ -130,6 +137,24 @@ def evaluate_model(
     return metrics_of(
         [g for g, _ in gathered], [d for _, d in gathered], kind=kind, class_names=class_names
     )
+
+
+def check_metric_name(name: str, *, kind: str, class_names: Sequence[str]) -> None:
+    """Raise ConfigError unless ``name`` is a metric :func:`metrics_of` computes for ``kind``."""
+    from cod_core.engine.config import ConfigError
+
+    metrics = ("bbox",) if kind == "image" else ("bbox", "bev", "3d", "aos")
+    classes = [c for c in class_names if c in SUPPORTED_CLASSES]
+    known = {f"map/{m}/{d}" for m in metrics for d in DIFFICULTIES}
+    known |= {f"ap/{c}/{m}/{d}" for c in classes for m in metrics for d in DIFFICULTIES}
+    if kind != "image":
+        known |= {f"cp/{c}" for c in classes} | {"cp/mean"}
+    if name not in known:
+        raise ConfigError(
+            f"eval.metric {name!r} is not computed for a {kind} model; e.g. "
+            f"{', '.join(sorted(known)[:4])} (ap/<class>/<bbox|bev|3d|aos>/<difficulty>, "
+            "map/<metric>/<difficulty>, cp/<class>, cp/mean)"
+        )
 
 
 def metric_value(metrics: Mapping[str, float], name: str) -> float:

@@ -41,7 +41,12 @@ from cod_core.engine.config import ConfigError, dump_toml
 from cod_core.engine.data import FrameOrder, batches, build_dataset, frame_loader
 from cod_core.engine.distributed import DistContext, any_rank, mean_over_ranks, setup_distributed
 from cod_core.engine.ema import ModelEMA
-from cod_core.engine.evaluation import auto_metric, evaluate_model, metric_value
+from cod_core.engine.evaluation import (
+    auto_metric,
+    check_metric_name,
+    evaluate_model,
+    metric_value,
+)
 from cod_core.engine.models import build_model, input_size, model_identity
 from cod_core.engine.optim import build_optimizer, build_scheduler
 from cod_core.engine.progress import RunLog, progress_bar
@@ -99,6 +104,10 @@ class _Run:
         opt, runtime = config["optimization"], config["runtime"]
         self.kind = config["model"]["kind"]
         self.class_names = tuple(config["model"]["class_names"])
+        self.metric = config["eval"]["metric"]
+        if self.metric == "auto":
+            self.metric = auto_metric(self.kind)
+        check_metric_name(self.metric, kind=self.kind, class_names=self.class_names)
         seed_everything(int(config["seed"]))
         model = build_model(config)  # first: a bad model config fails before any data work
         self.init_reports = [] if resume else self._load_init_weights(model)
@@ -135,9 +144,6 @@ class _Run:
         self.forward = forward
         self.epoch, self.epoch_step, self.step = 0, 0, 0
         self.best: dict[str, Any] | None = None
-        self.metric = config["eval"]["metric"]
-        if self.metric == "auto":
-            self.metric = auto_metric(self.kind)
         self.checkpoints = out_dir / "checkpoints"
         self.log = RunLog(out_dir / "log.jsonl", enabled=context.is_main)
         self.history: list[dict[str, Any]] = []
