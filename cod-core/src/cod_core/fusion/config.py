@@ -57,8 +57,12 @@ class FusionConfig:
         fallback_centre_std, fallback_size_std, fallback_yaw_std: jitter (metres, relative,
             radians) of the ground-truth 3D boxes that stand in for a sample's queries when
             none of its detections matches an object (early training).
-        score: final score of a consistent detection: ``"geometric_mean"`` of the 3D and the
-            image score, ``"image"`` or ``"lidar"`` alone.
+        score: final score of a consistent detection: ``"image"`` (default: the decoder's
+            IoU-aware score of the query, which ranks well-placed 2D boxes first),
+            ``"geometric_mean"`` of the 3D and the image score, or ``"lidar"`` (the 3D score).
+            Measured on held-out synthetic frames (2D AP R40 IoU 0.7): ``image`` beat the
+            geometric mean by 1–4 points and the 3D score by 2–5 in every run with corner
+            references and ``topk_matching="all"``.
         topk_matching: the top-k queries are matched to ``"unclaimed"`` objects (those no
             LiDAR query is assigned to) or to ``"all"`` objects (the paper's code).
         attention: self-attention between LiDAR and top-k queries (RT-DETR's policies:
@@ -84,7 +88,7 @@ class FusionConfig:
     fallback_centre_std: float = 0.2
     fallback_size_std: float = 0.05
     fallback_yaw_std: float = 0.1
-    score: str = "geometric_mean"
+    score: str = "image"
     topk_matching: str = "all"
     attention: str = "joint"
     image_only_iou: float = 0.5
