@@ -70,6 +70,10 @@ def build_optimizer(model: nn.Module, optimization: Mapping[str, Any]) -> torch.
         weight_decay=optimization["weight_decay"],
         backbone_lr_mult=optimization["backbone_lr_mult"],
     )
+    if not groups:
+        from cod_core.engine.config import ConfigError
+
+        raise ConfigError(f"the model ({type(model).__name__}) has no trainable parameters")
     return torch.optim.AdamW(groups, lr=optimization["lr"], betas=(0.9, 0.99))
 
 
