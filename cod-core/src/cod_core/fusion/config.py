@@ -39,10 +39,12 @@ class FusionConfig:
         reference_box: ``"corners"`` — the 2D box of the eight projected corners through
             ``calib_used``, clipped, normalized to the input — or ``"bottom_centre"`` — the
             projected bottom centre with side ``bottom_centre_size`` (the paper's code).
+            Measured: ``bottom_centre`` lost 5 (clean) and 12 (noisy) points of held-out 2D AP.
         bottom_centre_size: normalized width and height of a ``bottom_centre`` box (0.1).
         content_score_box: add a learned projection of the detection's score and box to the
             query content (the class embedding alone is the paper's content).
-        content_memory: add image memory sampled inside the reference box to the content.
+        content_memory: add image memory sampled inside the reference box to the content
+            (measured: without it held-out 2D AP fell by 2 clean, 4 noisy).
         memory_points: sampling grid per side inside the box for ``content_memory`` (3 → 9).
         train_score_threshold: 3D detections at or above this score are query candidates in
             training (the detector's own post-processing threshold is a floor below it).
@@ -64,9 +66,15 @@ class FusionConfig:
             geometric mean by 1–4 points and the 3D score by 2–5 in every run with corner
             references and ``topk_matching="all"``.
         topk_matching: the top-k queries are matched to ``"unclaimed"`` objects (those no
-            LiDAR query is assigned to) or to ``"all"`` objects (the paper's code).
+            LiDAR query is assigned to) or to ``"all"`` objects (the paper's code). Measured:
+            ``unclaimed`` raised clean held-out 2D AP with the combined score (95 vs 85; with
+            the image score 88 vs 87) but under calibration noise it fell by about 27 points
+            (the LiDAR queries lose the top-k queries that sit on the true object), so ``all``
+            stays.
         attention: self-attention between LiDAR and top-k queries (RT-DETR's policies:
-            ``"separate"``, ``"joint"`` = the paper's code, ``"extra_sees_topk"``).
+            ``"separate"``, ``"joint"`` = the paper's code, ``"extra_sees_topk"``). Measured:
+            ``joint`` best; ``extra_sees_topk`` lost 1 (clean) / 0 (noisy) points and
+            ``separate`` 7 / 6.
         image_only_iou: a top-k detection is image-only when its 2D IoU with every LiDAR
             query's output box is below this.
         image_only_score_threshold: image-only detections need a score above this.
