@@ -47,14 +47,23 @@ def _train_lines(out: Path) -> int:
 
 
 @pytest.mark.parametrize(
-    "signum", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)]
+    ("signum", "whole_group"),
+    [(signal.SIGINT, True), pytest.param(signal.SIGTERM, False, marks=pytest.mark.slow)],
+    ids=["ctrl-c-in-a-terminal", "sigterm"],
 )
-def test_ctrl_c_then_resume_equals_an_uninterrupted_run(synthetic_root, tmp_path, signum):
+def test_ctrl_c_then_resume_equals_an_uninterrupted_run(
+    synthetic_root, tmp_path, signum, whole_group
+):
+    """A terminal's Ctrl-C reaches the whole process group: the DataLoader worker too."""
     out = tmp_path / "cut"
     process = subprocess.Popen(_train_args(synthetic_root, out), env=ENV, text=True,
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               start_new_session=True)  # fmt: skip
     _wait_for(lambda: _train_lines(out) >= 3, "three logged steps", process)
-    process.send_signal(signum)
+    if whole_group:
+        os.killpg(process.pid, signum)
+    else:
+        process.send_signal(signum)
     _, err = process.communicate(timeout=TIMEOUT)
     assert process.returncode == 130, err
     assert "stopped at step" in err and "--resume" in err and "Traceback" not in err

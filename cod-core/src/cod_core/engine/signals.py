@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import signal
 import threading
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
@@ -32,3 +33,18 @@ class StopRequest:
         finally:
             for s, handler in previous.items():
                 signal.signal(s, handler)
+
+    def guard(self, items: Iterable[Any]) -> Iterator[Any]:
+        """``items``, ending quietly when fetching fails after a stop was requested (a terminal's
+        Ctrl-C reaches the DataLoader workers too, and a dead worker fails the next fetch)."""
+        iterator = iter(items)
+        while True:
+            try:
+                item = next(iterator)
+            except StopIteration:
+                return
+            except RuntimeError:
+                if self.requested is not None:
+                    return
+                raise
+            yield item

@@ -345,7 +345,7 @@ def train(
             )
             run.model.train()
             tick, ticked = time.perf_counter(), run.step
-            for batch in batches(loader):
+            for batch in stop.guard(batches(loader)):
                 loss, parts = run.train_step(batch)
                 if run.step % log_every == 0 or run.step == run.total_steps:
                     mean = mean_over_ranks(context, {**parts, "__total__": loss})
@@ -367,6 +367,8 @@ def train(
                     break
                 if run.step >= run.total_steps:
                     break
+            if not interrupted and any_rank(context, stop.requested is not None):
+                interrupted = True  # the loader ended because of the signal
             if interrupted:
                 run.log.write({"type": "stopped", "step": run.step,
                                "reason": stop.requested or "stop_at_step"})  # fmt: skip
