@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import click
@@ -54,21 +55,25 @@ def predict_command(checkpoint, method, image_checkpoint, dataset, data_root, sp
         fail("give --calib-noise or --calib-noise-preset, not both")
     from cod_core.engine import predict
 
-    with input_errors():
-        written = predict(
-            checkpoint=checkpoint,
-            out_dir=out,
-            method=method,
-            split=split,
-            data_root=data_root,
-            dataset=dataset,
-            image_checkpoint=image_checkpoint,
-            calib_noise=calib_noise or calib_noise_preset,
-            seed=seed,
-            progress=not no_progress,
-            batch_size=batch_size,
-            num_workers=workers,
-        )
+    try:
+        with input_errors():
+            written = predict(
+                checkpoint=checkpoint,
+                out_dir=out,
+                method=method,
+                split=split,
+                data_root=data_root,
+                dataset=dataset,
+                image_checkpoint=image_checkpoint,
+                calib_noise=calib_noise or calib_noise_preset,
+                seed=seed,
+                progress=not no_progress,
+                batch_size=batch_size,
+                num_workers=workers,
+            )
+    except KeyboardInterrupt:  # the staging folder is removed; earlier results stay
+        click.echo(f"interrupted; nothing written to {out}", err=True)
+        sys.exit(130)
     click.echo(
         f"wrote {written}/data ({method}); evaluate: cod-eval kitti {written}/label_2 {written}"
     )
