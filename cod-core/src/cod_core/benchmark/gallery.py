@@ -22,6 +22,9 @@ from cod_core.structures import Annotations, Frame
 #: detections drawn: score at least this (the result files keep every detection)
 DRAW_SCORE = 0.3
 CELL_SCALE = 0.5
+#: every cell's bird's-eye panel: the same forward range (m) and shape, so cells compare
+BEV_RANGE = (-5.0, 60.0)
+BEV_ASPECT = 0.45
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -76,7 +79,7 @@ def _label(panel: np.ndarray, text: str) -> np.ndarray:
 
 def render_cell(frame: Frame, cell: GalleryCell) -> np.ndarray:
     """Camera panel (2D boxes, 3D boxes through the method's calibration) over the BEV panel."""
-    from cod_datasets.show import render_frame_view
+    from cod_datasets.show import draw_bev, draw_camera, object_colours
 
     annotations, ids = detections_as_annotations(
         cell.result_dir / "data" / f"{frame.frame_id}.txt", frame
@@ -89,7 +92,10 @@ def render_cell(frame: Frame, cell: GalleryCell) -> np.ndarray:
     drawn = replace(
         frame, calib=used, calib_used=used, annotations=replace(annotations, names=names), meta={}
     )
-    picture = render_frame_view(drawn)[22:]  # drop the generic title bar
+    colours = object_colours(max(len(ids), 1))
+    width = frame.image.shape[1]
+    bev = draw_bev(drawn, colours, width=width, height=int(width * BEV_ASPECT), x_range=BEV_RANGE)
+    picture = np.concatenate([draw_camera(drawn, colours), bev], axis=0)
     picture = cv2.resize(picture, None, fx=CELL_SCALE, fy=CELL_SCALE, interpolation=cv2.INTER_AREA)
     return _label(picture, f"{cell.title}: {len(ids)} detections (score >= {DRAW_SCORE})")
 
