@@ -147,3 +147,16 @@ def test_bench_rtdetr_cli_shows_progress_and_the_load_average(
     assert result.exit_code == 0, result.output
     assert "[1/1] r18 640x192" in result.stderr
     assert "41.5" in result.stdout and "load average" in result.stdout
+
+
+def test_bench_train_is_listed_and_loads_only_when_asked() -> None:
+    import subprocess
+    import sys
+
+    result = CliRunner().invoke(build_cli(), ["bench", "--help"])
+    assert result.exit_code == 0 and "train" in result.output, result.output
+    result = CliRunner().invoke(build_cli(), ["bench", "train", "--help"])
+    assert result.exit_code == 0 and "--kind" in result.output, result.output
+    # building the command tree must not import torch (the engine loads on demand)
+    probe = "import sys, cod_core.cli.main; sys.exit(3 if 'torch' in sys.modules else 0)"
+    assert subprocess.run([sys.executable, "-c", probe]).returncode == 0

@@ -134,7 +134,22 @@ def bench_cod(quick: bool, detector: str) -> None:
 
 def make_bench_group() -> click.Group:
     """A new ``bench`` group holding the core benchmarks (plugins add theirs to it)."""
-    group = click.Group("bench", help="Speed benchmarks (CPU unless stated).")
+    group = _BenchGroup("bench", help="Speed benchmarks (CPU unless stated).")
     group.add_command(bench_rtdetr)
     group.add_command(bench_cod)
     return group
+
+
+class _BenchGroup(click.Group):
+    """The ``bench`` group; ``train`` (which imports the engine, and so torch) loads when asked for,
+    so that building the ``cod`` command stays fast."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted({*self.commands, "train"})
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        if name == "train" and name not in self.commands:
+            from cod_core.engine.benchmark import bench_train_command
+
+            self.add_command(bench_train_command, name)
+        return self.commands.get(name)
