@@ -40,8 +40,14 @@ def test_micro_run_writes_every_artefact(micro_run, tmp_path):
     assert len(tables["cp"]["rows"]) == 2 * len(NOISE_SETTINGS)
     assert len(tables["noise"]["rows"]) == 3 * len(NOISE_SETTINGS)
     assert tables["bbox"]["columns"][1:4] == ["Car E", "Car M", "Car H"]
+    assert [r[0] for r in tables["ap3d_loose"]["rows"]] == [
+        "pointpillars alone (projection)",
+        "COD",
+        "COD's 3D branch, raw detections",
+    ]
 
     predictions = {f"{m}-{n}" for m in ("cod", "projection", "matching") for n in NOISE_SETTINGS}
+    predictions.add("cod3d-none")  # COD's 3D branch alone, for the joint-training claim
     assert set(report["scores"]) == predictions
     for name in predictions:
         scores = report["scores"][name]

@@ -90,12 +90,17 @@ def kitti_verdicts(scores: Mapping[str, Mapping[str, Any]]) -> list[Verdict]:
         )
     )
     cod3d, alone3d = _ap3d_car(scores["cod-none"]), _ap3d_car(scores["projection-none"])
+    branch = (
+        f"; COD's 3D branch alone (raw detections, its own scores) {_ap3d_car(scores['cod3d-none']):.1f}"
+        if "cod3d-none" in scores
+        else ""
+    )
     out.append(
         Verdict(
             key="joint_3d_gap",
             kind="claim",
             statement="COD's 3D AP (Car, moderate, IoU 0.5) within 3 points of the detector trained alone",
-            numbers=f"COD {cod3d:.1f} vs alone {alone3d:.1f} ({cod3d - alone3d:+.1f})",
+            numbers=f"COD {cod3d:.1f} vs alone {alone3d:.1f} ({cod3d - alone3d:+.1f}){branch}",
             passed=cod3d >= alone3d - 3.0,
         )
     )

@@ -51,8 +51,9 @@ class Budget:
 
 #: Default budgets per preset (``quick`` is the smoke look; its numbers are not the benchmark).
 #: tiny: every model gets the same number of steps, so that "COD vs the detector trained alone"
-#: and "COD vs a separate RT-DETR" compare equal training; the count was chosen by measurement
-#: on a synthetic set of another seed (``--data-seed 1``), never on the reported validation frames.
+#: and "COD vs a separate RT-DETR" compare equal training. 1200 is about what the 15-minute budget
+#: allows COD on an idle core (0.6 s/step measured); a probe on a synthetic set of another seed
+#: (``--data-seed 1``) showed its AP still rising at 900 steps. Never set on the reported frames.
 BUDGETS: dict[str, Budget] = {
     "tiny": Budget(
         train_frames=160,
@@ -262,6 +263,18 @@ def make_plan(settings: RunSettings, *, detector_trainable: bool = True) -> RunP
                 label="COD",
             )
         )
+    # COD's 3D branch on its own (its raw detections, 2D boxes projected): tells the 3D branch's
+    # training apart from the fusion's final scoring in the "3D AP vs the detector alone" claim
+    predictions.append(
+        Prediction(
+            name="cod3d-none",
+            method="projection",
+            model="cod",
+            image_model=None,
+            noise="none",
+            label="COD's 3D branch alone (raw detections)",
+        )
+    )
     notes = []
     if settings.quick:
         notes.append(

@@ -113,6 +113,8 @@ def accuracy_tables(plan: RunPlan, scores: Mapping[str, Mapping[str, Any]]) -> l
         rows3d.append(("COD, trained without noise", scores["cod_clean-none"]))
         rows2d.append(("COD, trained without noise", scores["cod_clean-none"]))
     rows3d.append(("COD", scores["cod-none"]))
+    if "cod3d-none" in scores:
+        rows3d.append(("COD's 3D branch, raw detections", scores["cod3d-none"]))
     rows2d.append(("COD", scores["cod-none"]))
     r40 = "R40, percent, held-out validation frames, the dataset's calibration (no added noise)"
     return [
