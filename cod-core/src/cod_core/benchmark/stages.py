@@ -16,7 +16,7 @@ from typing import Any
 
 from rich.console import Console
 
-from cod_core.benchmark.configs import config_base, training_overrides
+from cod_core.benchmark import configs
 from cod_core.benchmark.plan import CLASS_NAMES, RunPlan, Training
 from cod_core.benchmark.processes import Job, run_jobs
 from cod_core.benchmark.progress import JobProgress, frame_progress
@@ -160,9 +160,7 @@ class BenchmarkRun:
 
     def training_config(self, training: Training, data: dict[str, Any]) -> dict[str, Any]:
         """The engine config of one training."""
-        from cod_core.benchmark.configs import training_config
-
-        return training_config(plan=self.plan, training=training, data=data)
+        return configs.training_config(plan=self.plan, training=training, data=data)
 
     def stage_train(self, data: dict[str, Any]) -> dict[str, Any]:
         jobs, progress_logs = [], {}
@@ -185,8 +183,8 @@ class BenchmarkRun:
                     name=training.name,
                     function="cod_core.benchmark.jobs:train_job",
                     kwargs={
-                        "base": config_base(self.plan),
-                        "overrides": training_overrides(
+                        "base": configs.config_base(self.plan),
+                        "overrides": configs.training_overrides(
                             plan=self.plan, training=training, data=data
                         ),
                         "out_dir": str(out_dir),
