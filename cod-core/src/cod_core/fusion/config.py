@@ -51,11 +51,16 @@ class FusionConfig:
         score_threshold: 3D detections above this score become queries at inference.
         max_lidar_queries: at most this many queries per sample, highest 3D scores first.
         gate: forbid training pairs farther apart than the class's gate distance (the paper's
-            code has no gate; pairs of different classes are always forbidden).
+            code has no gate; pairs of different classes are always forbidden). What it
+            changes, measured (tiny pointpillars COD, 24 synthetic frames): without it 30 % of
+            the pairs of the first 50 steps are more than 2 m apart (a query supervised by
+            another car's 2D box), about 1 % after step 100; held-out 2D AP without the gate
+            was +1.7 / -2.5 (clean) and +1.2 / -9.1 (noisy) on two seeds, so the gate stays.
         gates: per-class gate distances (metres) between detection and object centres.
         default_gate: gate distance of a class not in ``gates``.
         negatives: unmatched detections also become training queries, trained towards
-            background (beyond the paper).
+            background (beyond the paper). Measured on two seeds: -1.3 / +1.1 (clean) and
+            -3.3 / +1.2 (noisy) held-out 2D AP, no clear gain, so off (the paper's behaviour).
         fallback_centre_std, fallback_size_std, fallback_yaw_std: jitter (metres, relative,
             radians) of the ground-truth 3D boxes that stand in for a sample's queries when
             none of its detections matches an object (early training).
