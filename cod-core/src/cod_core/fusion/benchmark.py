@@ -111,8 +111,8 @@ def run_benchmark(
     progress: Callable[[int, int, str], None] | None = None,
 ) -> list[dict]:
     """One dict per preset (see the module docstring). ``quick``: 1 warm-up and 4 runs
-    (else 2 and 12). ``progress(done, total, label)`` before each figure and at the end."""
-    warmup, runs = (1, 4) if quick else (2, 12)
+    (else 3 and 20). ``progress(done, total, label)`` before each figure and at the end."""
+    warmup, runs = (1, 4) if quick else (3, 20)
     records = []
     for done, preset in enumerate(presets):
         if progress is not None:
