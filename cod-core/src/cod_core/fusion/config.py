@@ -54,7 +54,9 @@ class FusionConfig:
             code has no gate; pairs of different classes are always forbidden). What it
             changes, measured (tiny pointpillars COD, 24 synthetic frames): without it 30 % of
             the pairs of the first 50 steps are more than 2 m apart (a query supervised by
-            another car's 2D box), about 1 % after step 100; held-out 2D AP without the gate
+            another car's 2D box), about 1 % after step 100; with it those pairs are left out
+            and 17 % of the samples of the first 50 steps fall back to jittered ground truth
+            (none later); held-out 2D AP without the gate
             was +1.7 / -2.5 (clean) and +1.2 / -9.1 (noisy) on two seeds, so the gate stays.
         gates: per-class gate distances (metres) between detection and object centres.
         default_gate: gate distance of a class not in ``gates``.
