@@ -69,9 +69,10 @@ class FusionConfig:
         score: final score of a consistent detection: ``"image"`` (default: the decoder's
             IoU-aware score of the query, which ranks well-placed 2D boxes first),
             ``"geometric_mean"`` of the 3D and the image score, or ``"lidar"`` (the 3D score).
-            Measured on held-out synthetic frames (2D AP R40 IoU 0.7): ``image`` beat the
-            geometric mean by 1–4 points and the 3D score by 2–5 in every run with corner
-            references and ``topk_matching="all"``.
+            Measured on held-out synthetic frames (2D AP R40 IoU 0.7), 9 trained models with
+            corner references and ``topk_matching="all"``: ``image`` minus geometric mean
+            +2.5 on average (clean; range -0.2 to +5.1) and +1.6 (noisy; -1.1 to +4.1);
+            minus the 3D score +3.8 (clean) and +3.2 (noisy), never below +1.
         topk_matching: the top-k queries are matched to ``"unclaimed"`` objects (those no
             LiDAR query is assigned to) or to ``"all"`` objects (the paper's code). Measured:
             ``unclaimed`` raised clean held-out 2D AP with the combined score (95 vs 85; with
