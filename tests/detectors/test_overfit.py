@@ -73,7 +73,7 @@ def eight_frames(source: str, tmp_path_factory: pytest.TempPathFactory) -> list:
 
 def run_overfit(name: str, frames: list, steps: int) -> float:
     """Train ``name``'s tiny preset (Car only) ``steps`` steps on ``frames``; its AP on them."""
-    from cod_detectors.overfit import kitti_ap, train_steps
+    from cod_core.engine.short_training import kitti_ap, train_steps
 
     torch.manual_seed(0)
     model = get_detector(name).create("tiny", class_names=("Car",))
