@@ -140,6 +140,11 @@ class BenchmarkRun:
             "seed": s.data_seed,
             "split": {"train": budget.train_frames, "val": budget.val_frames},
         }
+        if s.dataset == "dair-v2x-i":
+            from cod_datasets.synthetic import DEFAULT_DAIR_IMAGE_SCALE
+
+            # half resolution (intrinsics scaled, DAIR's format kept): 1920x1080 renders ~2 frames/s
+            options["image_scale"] = DEFAULT_DAIR_IMAGE_SCALE
         with frame_progress("synthetic data", options["frames"]) as update:
             root, generated = ensure_synthetic(options, on_frame=update)
         self.console.print(

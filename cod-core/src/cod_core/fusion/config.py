@@ -66,13 +66,20 @@ class FusionConfig:
         fallback_centre_std, fallback_size_std, fallback_yaw_std: jitter (metres, relative,
             radians) of the ground-truth 3D boxes that stand in for a sample's queries when
             none of its detections matches an object (early training).
-        score: final score of a consistent detection: ``"image"`` (default: the decoder's
-            IoU-aware score of the query, which ranks well-placed 2D boxes first),
-            ``"geometric_mean"`` of the 3D and the image score, or ``"lidar"`` (the 3D score).
-            Measured on held-out synthetic frames (2D AP R40 IoU 0.7), 9 trained models with
-            corner references and ``topk_matching="all"``: ``image`` minus geometric mean
-            +2.5 on average (clean; range -0.2 to +5.1) and +1.6 (noisy; -1.1 to +4.1);
-            minus the 3D score +3.8 (clean) and +3.2 (noisy), never below +1.
+        score: final score of a consistent detection (one score per result line ranks it for
+            the 3D and the 2D metrics alike): ``"geometric_mean"`` (default) of the 3D and the
+            image score, ``"image"`` (the decoder's IoU-aware score of the query) or
+            ``"lidar"`` (the 3D score). Measured twice, never on a reported set:
+            (a) short runs (300 steps, 24 parking frames, 12 held-out frames, 2D AP only,
+            9 models): ``image`` minus geometric mean +2.5 (clean) / +1.6 (noisy);
+            (b) the ``cod run --detector pillarnet`` default model (1200 steps, street
+            scenes) predicted on the 40 validation frames of synthetic data seed 1 (the
+            benchmark reports seed 0): Car moderate R40 Bbox AP (IoU 0.7) clean / paper noise
+            and 3D AP (IoU 0.5) clean — geometric mean 72.6 / 57.1 / 80.6, image 54.7 / 44.3 /
+            59.8, lidar 71.5 / 53.8 / 81.0. The image score ranks the 3D boxes badly (3D AP
+            -21) and at benchmark length also the 2D ones, so the geometric mean is the
+            default (the earlier default ``image`` failed the benchmark's 3D claim for this
+            reason).
         topk_matching: the top-k queries are matched to ``"unclaimed"`` objects (those no
             LiDAR query is assigned to) or to ``"all"`` objects (the paper's code). Measured:
             ``unclaimed`` raised clean held-out 2D AP with the combined score (95 vs 85; with
@@ -104,7 +111,7 @@ class FusionConfig:
     fallback_centre_std: float = 0.2
     fallback_size_std: float = 0.05
     fallback_yaw_std: float = 0.1
-    score: str = "image"
+    score: str = "geometric_mean"
     topk_matching: str = "all"
     attention: str = "joint"
     image_only_iou: float = 0.5
