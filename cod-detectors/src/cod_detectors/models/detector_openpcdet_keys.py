@@ -6,17 +6,25 @@
   layout (:func:`sparse_conv_weight_keys`; ours are KRSC ``(out, *kernel, in)``).
 - The anchor head's convolutions, whose output channels follow the class count (2 rotations
   per class): :func:`anchor_head_class_keys`.
+- A key map from BEV blocks plus prefix rules (:func:`prefix_key_map`), which the PointPillars
+  and SECOND maps are.
 """
 
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 
 from torch import nn
 
 from cod_detectors.ops.sparse.modules import SparseModule
 
-__all__ = ["anchor_head_class_keys", "bev_block_key", "sparse_conv_weight_keys"]
+__all__ = [
+    "anchor_head_class_keys",
+    "bev_block_key",
+    "prefix_key_map",
+    "sparse_conv_weight_keys",
+]
 
 _BEV_BLOCK = re.compile(r"^backbone_2d\.blocks\.(\d+)\.(\d+)\.(.*)$")
 
@@ -47,3 +55,30 @@ def anchor_head_class_keys(model: nn.Module, *, prefix: str = "head.") -> frozen
     return frozenset(
         k for k in model.state_dict() if k.startswith(prefix) and k[len(prefix) :].startswith(convs)
     )
+
+
+PrefixRule = tuple[re.Pattern[str], str]
+
+
+def prefix_key_map(
+    model: nn.Module, prefixes: Sequence[PrefixRule], *, detector: str
+) -> dict[str, str]:
+    """``{our key: OpenPCDet key}`` for every entry of ``model.state_dict()``: BEV blocks by
+    :func:`bev_block_key`, every other key by the first ``(pattern, template)`` rule that
+    matches it (``template.format(*match.groups())``).
+
+    Raises:
+        KeyError: a key no rule covers (a model that is not this ``detector``).
+    """
+
+    def openpcdet_key(key: str) -> str:
+        block = bev_block_key(key)
+        if block is not None:
+            return block
+        for pattern, template in prefixes:
+            match = pattern.match(key)
+            if match:
+                return template.format(*match.groups())
+        raise KeyError(f"{detector} key {key!r} has no OpenPCDet counterpart")
+
+    return {key: openpcdet_key(key) for key in model.state_dict()}

@@ -19,7 +19,7 @@ import re
 
 from torch import nn
 
-from cod_detectors.models.detector_openpcdet_keys import anchor_head_class_keys, bev_block_key
+from cod_detectors.models.detector_openpcdet_keys import anchor_head_class_keys, prefix_key_map
 
 __all__ = ["OPENPCDET_ONLY_KEYS", "openpcdet_class_head_keys", "openpcdet_key_map"]
 
@@ -33,24 +33,13 @@ _PREFIXES = (
 )
 
 
-def _openpcdet_key(key: str) -> str:
-    block = bev_block_key(key)
-    if block is not None:
-        return block
-    for pattern, template in _PREFIXES:
-        match = pattern.match(key)
-        if match:
-            return template.format(*match.groups())
-    raise KeyError(f"PointPillars key {key!r} has no OpenPCDet counterpart")
-
-
 def openpcdet_key_map(model: nn.Module) -> dict[str, str]:
     """``{our key: OpenPCDet key}`` for every entry of a PointPillars ``state_dict``.
 
     Raises:
         KeyError: a key the map does not cover (a model that is not this PointPillars).
     """
-    return {key: _openpcdet_key(key) for key in model.state_dict()}
+    return prefix_key_map(model, _PREFIXES, detector="PointPillars")
 
 
 def openpcdet_class_head_keys(model: nn.Module) -> frozenset[str]:
