@@ -80,7 +80,7 @@ def eval_standalone(session: nox.Session) -> None:
 @nox.session
 def example_plugin(session: nox.Session) -> None:
     """Install the example third-party plugin; `cod plugins` and `cod detectors` must list it, and
-    the detector conformance suite must pass for it (a plugin gets that suite for free)."""
+    the detector and fusion conformance suites must pass for it (a plugin gets them for free)."""
     session.install(
         *CONSTRAINTS,
         *TEST_REQUIREMENTS,
@@ -98,7 +98,14 @@ def example_plugin(session: nox.Session) -> None:
         "assert any(d['name'] == 'bev-cluster' for d in detectors), detectors; "
         "print('example plugin listed by cod plugins and cod detectors')",
     )
-    session.run("pytest", "-q", "tests/detectors/test_conformance.py", "-k", "bev-cluster")
+    session.run(
+        "pytest",
+        "-q",
+        "tests/detectors/test_conformance.py",
+        "tests/fusion/test_conformance.py",
+        "-k",
+        "bev-cluster",
+    )
 
 
 @nox.session
