@@ -7,6 +7,7 @@ points (through ``calib_used``, as a deployed system would crop), then training 
 
 from __future__ import annotations
 
+import copy
 from abc import abstractmethod
 from collections.abc import Sequence
 from dataclasses import replace
@@ -42,6 +43,8 @@ class FrameSequence(Sequence[Frame]):
         self.calibration_noise = calibration_noise
         self.augment = augment
         self.epoch = 0
+        self.noise_per_epoch = False
+        self._kept: dict[str, Frame] | None = None
 
     # ------------------------------------------------------------------ to implement
     @property
@@ -73,18 +76,44 @@ class FrameSequence(Sequence[Frame]):
         n = len(self)
         if not -n <= index < n:
             raise IndexError(f"frame index {index} out of range for {n} frames")
-        return self.prepare(self.load(self.frame_ids[index % n]))
+        return self.prepare(self._read(self.frame_ids[index % n]))
+
+    def _read(self, frame_id: str) -> Frame:
+        if self._kept is None:
+            return self.load(frame_id)
+        frame = self._kept.get(frame_id)
+        if frame is None:
+            frame = self._kept[frame_id] = self.load(frame_id)
+        # a copy (2 ms for a KITTI frame, vs 30 ms to read one): what the caller does to its
+        # arrays never reaches the kept frame
+        return copy.deepcopy(frame)
 
     def set_epoch(self, epoch: int) -> None:
-        """Draw different augmentations in each epoch (still reproducible)."""
+        """Draw different augmentations (and noise, with :meth:`draw_noise_per_epoch`) in each
+        epoch (still reproducible)."""
         self.epoch = int(epoch)
+
+    def keep_frames_in_memory(self) -> None:
+        """Keep every frame once read (before noise, crop and augmentation) and serve a copy of
+        it after: for a set small enough to hold, which is otherwise read from disk once per
+        epoch. The memory is per process: a DataLoader worker keeps its own."""
+        if self._kept is None:
+            self._kept = {}
+
+    def draw_noise_per_epoch(self) -> None:
+        """Training augmentation: a new calibration-noise draw for each frame in each epoch
+        (``CalibrationNoise.apply(..., draw=epoch)``), reproducible from the seed and the epoch.
+        Without it each frame has one fixed draw, the same in every epoch (what evaluation uses)."""
+        self.noise_per_epoch = True
 
     def prepare(self, frame: Frame) -> Frame:
         """Apply calibration noise, the FOV crop and augmentation to a loaded frame."""
         noisy = self.calibration_noise is not None and not self.calibration_noise.is_zero
         if noisy and frame.calib is not None:  # a frame without calibration has none to perturb
+            draw = self.epoch if self.noise_per_epoch else None
             frame = replace(
-                frame, calib_used=self.calibration_noise.apply(frame.calib, frame.frame_id)
+                frame,
+                calib_used=self.calibration_noise.apply(frame.calib, frame.frame_id, draw=draw),
             )
             meta = dict(frame.meta)
             meta["calibration_noise"] = self.calibration_noise.to_dict()
@@ -109,4 +138,5 @@ class FrameSequence(Sequence[Frame]):
             if self.calibration_noise is None
             else self.calibration_noise.to_dict(),
             "augment": self.augment is not None,
+            "noise_per_epoch": self.noise_per_epoch,
         }

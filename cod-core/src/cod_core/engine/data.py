@@ -44,7 +44,9 @@ def build_dataset(
 
     ``calibration_noise``: ``"config"`` (the config's ``data.calibration_noise``) or any spec
     :func:`~cod_core.engine.noise.parse_calibration_noise` takes; seeded with ``seed`` (default
-    the config's seed). Augmentation only when ``train`` and ``data.augment``.
+    the config's seed). Augmentation only when ``train`` and ``data.augment``; when ``train``,
+    also a new noise draw per epoch (``data.noise_per_epoch``) and the frames kept in memory
+    (``data.cache_frames``), where the dataset offers them (a ``FrameSequence`` does).
     """
     from cod_core.plugins import get_dataset
 
@@ -71,6 +73,10 @@ def build_dataset(
         ) from None
     if len(dataset) == 0:
         raise CodInputError(f"split {split!r} holds no frames", path=data["root"])
+    if train and data["noise_per_epoch"] and hasattr(dataset, "draw_noise_per_epoch"):
+        dataset.draw_noise_per_epoch()
+    if train and data["cache_frames"] and hasattr(dataset, "keep_frames_in_memory"):
+        dataset.keep_frames_in_memory()
     return dataset
 
 

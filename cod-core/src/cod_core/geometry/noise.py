@@ -57,18 +57,24 @@ class CalibrationNoise:
     def is_zero(self) -> bool:
         return not any(self.rotation_std) and not any(self.translation_std)
 
-    def sample(self, frame_id: str) -> tuple[np.ndarray, np.ndarray]:
-        """The frame's draw: ``(angles (3,) radians, translation (3,) metres)``."""
-        rng = np.random.default_rng(frame_seed(self.seed, frame_id))
+    def sample(self, frame_id: str, *, draw: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The frame's draw: ``(angles (3,) radians, translation (3,) metres)``.
+
+        ``draw``: None for the frame's one reproducible draw (evaluation); an integer (a training
+        epoch) for another independent, equally reproducible draw of the same frame.
+        """
+        key = frame_id if draw is None else f"{frame_id}#draw{int(draw)}"
+        rng = np.random.default_rng(frame_seed(self.seed, key))
         angles = rng.normal(0.0, 1.0, 3) * np.asarray(self.rotation_std)
         translation = rng.normal(0.0, 1.0, 3) * np.asarray(self.translation_std)
         return angles, translation
 
-    def apply(self, calib: Calibration, frame_id: str) -> Calibration:
-        """``calib`` with the frame's noisy ``Tr_velo_to_cam``; zero noise returns ``calib`` itself."""
+    def apply(self, calib: Calibration, frame_id: str, *, draw: int | None = None) -> Calibration:
+        """``calib`` with the frame's noisy ``Tr_velo_to_cam`` (of draw ``draw``, see
+        :meth:`sample`); zero noise returns ``calib`` itself."""
         if self.is_zero:
             return calib
-        angles, translation = self.sample(frame_id)
+        angles, translation = self.sample(frame_id, draw=draw)
         R_n = rotation_from_angles(angles)
         Tr = calib.Tr_velo_to_cam
         noisy = np.concatenate([R_n @ Tr[:, :3], (R_n @ Tr[:, 3] + translation)[:, None]], axis=1)
