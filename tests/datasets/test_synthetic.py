@@ -121,3 +121,31 @@ def test_dair_variant(synthetic_dair):
     )
     assert with_true.mean() >= 0.8 and with_written.mean() < with_true.mean()
     assert points_in_boxes(frame.points, boxes).sum(axis=1).min() >= 1
+
+
+def _files(root):
+    return {p.relative_to(root): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {"format": "kitti", "frames": 4, "seed": 7, "split": {"train": 2, "val": 1, "test": 1}},
+        {"format": "dair-v2x-i", "frames": 3, "seed": 3, "split": {"train": 2, "val": 1},
+         "image_scale": 0.25},
+    ],
+    ids=["kitti", "dair-v2x-i"],
+)  # fmt: skip
+def test_two_workers_write_the_same_files_as_one(tmp_path, options):
+    """The worker count is a speed setting: every file (labels, data_info order, meta) is the same."""
+    done: list[tuple[int, int]] = []
+    one = write_synthetic_dataset(out_dir=tmp_path / "one", workers=1, **options)
+    two = write_synthetic_dataset(
+        out_dir=tmp_path / "two", workers=2, on_frame=lambda d, t: done.append((d, t)), **options
+    )
+    first, second = _files(one), _files(two)
+    assert first.keys() == second.keys() and len(first) > 3 * options["frames"]
+    for rel, data in first.items():
+        assert second[rel] == data, rel
+    frames = options["frames"]
+    assert done == [(i, frames) for i in range(1, frames + 1)]

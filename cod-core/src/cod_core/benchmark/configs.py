@@ -43,6 +43,8 @@ def training_overrides(*, plan: RunPlan, training: Training, data: dict[str, Any
         values["optimization.max_steps"] = training.steps
         values["runtime.threads"] = 1
         values["runtime.num_workers"] = 0
+        # the small synthetic set is read once, not once per epoch (the loader is in-process)
+        values["data.cache_frames"] = True
     return [f"{key}={_toml_value(v)}" for key, v in values.items()]
 
 

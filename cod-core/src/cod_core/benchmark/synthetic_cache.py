@@ -44,6 +44,7 @@ def ensure_synthetic(
     *,
     on_frame: Callable[[int, int], None] | None = None,
     root: Path | None = None,
+    workers: int = 2,
 ) -> tuple[Path, bool]:
     """The folder of the synthetic set described by ``options``; generated when not cached.
 
@@ -52,6 +53,8 @@ def ensure_synthetic(
             (``format``, ``frames``, ``seed``, ``split``, scene options).
         on_frame: progress callback ``(done, total)`` while generating.
         root: cache root (default :func:`cache_root`).
+        workers: processes that render frames side by side (the set is the same for any
+            number; two use both cores of the laptop ``cod run`` targets).
 
     Returns:
         ``(folder, generated)``: ``generated`` is False when the set came from the cache.
@@ -66,7 +69,9 @@ def ensure_synthetic(
     staging = folder.parent / f".{folder.name}.{os.getpid()}.partial"
     shutil.rmtree(staging, ignore_errors=True)
     try:
-        write_synthetic_dataset(out_dir=staging, on_frame=on_frame, **dict(options))
+        write_synthetic_dataset(
+            out_dir=staging, on_frame=on_frame, workers=workers, **dict(options)
+        )
         (staging / "cod_cache.json").write_text(
             json.dumps({"options": dict(options)}, indent=2, default=str) + "\n", encoding="utf-8"
         )

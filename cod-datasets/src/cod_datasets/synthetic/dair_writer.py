@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -18,6 +19,7 @@ import numpy as np
 
 from cod_datasets.fileio import atomic_write_bytes, atomic_write_text
 from cod_datasets.pcd import write_pcd
+from cod_datasets.synthetic.frame_pool import map_frames
 from cod_datasets.synthetic.labels import FrameLabels, LabelRules
 from cod_datasets.synthetic.rigs import dair_rig
 from cod_datasets.synthetic.settings import dair_scene_options
@@ -79,6 +81,49 @@ def _label_json(labels: FrameLabels) -> str:
     return json.dumps(objects, indent=1) + "\n"
 
 
+def _write_dair_index(
+    index: int,
+    *,
+    out: Path,
+    seed: int,
+    options: object,
+    rules: LabelRules,
+    image_scale: float,
+    intrinsic: str,
+    written_tr: np.ndarray,
+    true_tr: np.ndarray,
+) -> dict[str, str]:
+    """Frame ``index`` of a DAIR-V2X-I set (a picklable job of :func:`map_frames`); returns its
+    ``data_info.json`` entry."""
+    rig = dair_rig(image_scale=image_scale)
+    fid = f"{index:06d}"
+    _, scan, render, labels = render_frame(rig, options, frame_rng(seed, index), rules)
+    write_pcd(out / "velodyne" / f"{fid}.pcd", scan.points)
+    ok, jpg = cv2.imencode(".jpg", render.image[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 95])
+    if not ok:  # pragma: no cover - OpenCV failure
+        raise RuntimeError(f"could not encode the image of frame {fid}")
+    atomic_write_bytes(out / "image" / f"{fid}.jpg", jpg.tobytes())
+    atomic_write_text(out / "calib" / "camera_intrinsic" / f"{fid}.json", intrinsic)
+    atomic_write_text(
+        out / "calib" / "virtuallidar_to_camera" / f"{fid}.json", _extrinsic_json(written_tr)
+    )
+    atomic_write_text(
+        out / "calib" / "virtuallidar_to_camera_true" / f"{fid}.json", _extrinsic_json(true_tr)
+    )
+    text = _label_json(labels)
+    atomic_write_text(out / "label" / "virtuallidar" / f"{fid}.json", text)
+    atomic_write_text(out / "label" / "camera" / f"{fid}.json", text)
+    return {
+        "frame_id": fid,
+        "image_path": f"image/{fid}.jpg",
+        "pointcloud_path": f"velodyne/{fid}.pcd",
+        "calib_camera_intrinsic_path": f"calib/camera_intrinsic/{fid}.json",
+        "calib_virtuallidar_to_camera_path": f"calib/virtuallidar_to_camera/{fid}.json",
+        "label_camera_std_path": f"label/camera/{fid}.json",
+        "label_lidar_std_path": f"label/virtuallidar/{fid}.json",
+    }
+
+
 def write_dair_dataset(
     *,
     out: Path,
@@ -90,6 +135,7 @@ def write_dair_dataset(
     image_scale: float = 1.0,
     cache_key: str | None = None,
     on_frame: Callable[[int, int], None] | None = None,
+    workers: int = 1,
     **scene_options: object,
 ) -> Path:
     """Write a synthetic DAIR-V2X-I dataset (see the module docstring); returns ``out``.
@@ -97,7 +143,8 @@ def write_dair_dataset(
     ``image_scale`` (0 < s ≤ 1) renders round(1080 s) × round(1920 s) images through intrinsics
     scaled by s (:func:`~cod_datasets.synthetic.rigs.dair_rig`); the labelling thresholds in
     pixels scale with it (heights by s, pixel counts by s²), so about the same objects are
-    labelled. ``cache_key`` goes to ``synthetic_meta.json``.
+    labelled. ``cache_key`` goes to ``synthetic_meta.json``; ``workers`` processes render frames
+    side by side (same files for any number).
     """
     options = dair_scene_options(**scene_options)
     rig = dair_rig(image_scale=float(image_scale))
@@ -119,38 +166,18 @@ def write_dair_dataset(
         + "\n"
     )
     rules = scaled_label_rules(image_scale)
-    info = []
-    for index in range(frames):
-        fid = f"{index:06d}"
-        _, scan, render, labels = render_frame(rig, options, frame_rng(seed, index), rules)
-        write_pcd(out / "velodyne" / f"{fid}.pcd", scan.points)
-        ok, jpg = cv2.imencode(".jpg", render.image[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 95])
-        if not ok:  # pragma: no cover - OpenCV failure
-            raise RuntimeError(f"could not encode the image of frame {fid}")
-        atomic_write_bytes(out / "image" / f"{fid}.jpg", jpg.tobytes())
-        atomic_write_text(out / "calib" / "camera_intrinsic" / f"{fid}.json", intrinsic)
-        atomic_write_text(
-            out / "calib" / "virtuallidar_to_camera" / f"{fid}.json", _extrinsic_json(written_tr)
-        )
-        atomic_write_text(
-            out / "calib" / "virtuallidar_to_camera_true" / f"{fid}.json", _extrinsic_json(true_tr)
-        )
-        text = _label_json(labels)
-        atomic_write_text(out / "label" / "virtuallidar" / f"{fid}.json", text)
-        atomic_write_text(out / "label" / "camera" / f"{fid}.json", text)
-        info.append(
-            {
-                "frame_id": fid,
-                "image_path": f"image/{fid}.jpg",
-                "pointcloud_path": f"velodyne/{fid}.pcd",
-                "calib_camera_intrinsic_path": f"calib/camera_intrinsic/{fid}.json",
-                "calib_virtuallidar_to_camera_path": f"calib/virtuallidar_to_camera/{fid}.json",
-                "label_camera_std_path": f"label/camera/{fid}.json",
-                "label_lidar_std_path": f"label/virtuallidar/{fid}.json",
-            }
-        )
-        if on_frame is not None:
-            on_frame(index + 1, frames)
+    job = partial(
+        _write_dair_index,
+        out=out,
+        seed=seed,
+        options=options,
+        rules=rules,
+        image_scale=float(image_scale),
+        intrinsic=intrinsic,
+        written_tr=written_tr,
+        true_tr=true_tr,
+    )
+    info = map_frames(job, range(frames), workers=workers, on_frame=on_frame)
     atomic_write_text(out / "data_info.json", json.dumps(info, indent=1) + "\n")
     split_ids = {name: [f"{i:06d}" for i in idx] for name, idx in splits.items()}
     atomic_write_text(out / "split_data.json", json.dumps(split_ids, indent=1) + "\n")

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import shutil
 from collections.abc import Callable, Mapping
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -21,6 +22,7 @@ import numpy as np
 from cod_core.errors import CodInputError
 from cod_datasets.fileio import atomic_write_bytes, atomic_write_text
 from cod_datasets.synthetic.camera import render_camera
+from cod_datasets.synthetic.frame_pool import map_frames
 from cod_datasets.synthetic.labels import LabelRules, kitti_label_text, make_labels
 from cod_datasets.synthetic.lidar import simulate_lidar
 from cod_datasets.synthetic.rigs import SensorRig, kitti_rig
@@ -109,6 +111,22 @@ def write_kitti_frame(
         atomic_write_text(root / "label_2" / f"{frame_id}.txt", kitti_label_text(labels))
 
 
+def _write_kitti_index(
+    index: int, *, out: Path, tests: set[int], options: SceneOptions, seed: int, png_level: int
+) -> None:
+    """Frame ``index`` of a KITTI-format set (a picklable job of :func:`map_frames`)."""
+    test = index in tests
+    write_kitti_frame(
+        out / ("testing" if test else "training"),
+        f"{index:06d}",
+        rig=kitti_rig(),
+        options=options,
+        rng=frame_rng(seed, index),
+        labelled=not test,
+        png_level=png_level,
+    )
+
+
 def write_synthetic_dataset(
     *,
     out_dir: str | Path,
@@ -119,6 +137,7 @@ def write_synthetic_dataset(
     png_level: int = 0,
     overwrite: bool = False,
     on_frame: Callable[[int, int], None] | None = None,
+    workers: int = 1,
     **scene_options: object,
 ) -> Path:
     """Generate ``frames`` frames and write them in ``format``; returns the dataset root.
@@ -135,6 +154,8 @@ def write_synthetic_dataset(
             deleted first, so no frame of the old set is left behind. A folder holding anything
             else is refused either way.
         on_frame: called as ``on_frame(done, total)`` after each frame is written (progress bars).
+        workers: processes that render frames side by side (the files are the same for any
+            number: each frame has its own seeded generator).
         scene_options: :class:`SceneOptions` fields and :class:`PlacementCounts` fields
             (``cars=(2, 6)``, ``pedestrians=(0, 3)``, ``cross_prob=0.5``, ...); DAIR also takes
             ``calibration_error_deg``, ``calibration_error_m`` and ``image_scale`` (0 < s ≤ 1:
@@ -161,26 +182,16 @@ def write_synthetic_dataset(
             splits=splits,
             cache_key=key,
             on_frame=on_frame,
+            workers=workers,
             **scene_options,
         )
     options = SceneOptions.from_kwargs(**scene_options)
-    rig = kitti_rig()
-    done = 0
-    for name, indices in splits.items():
-        folder = out / ("testing" if name == "test" else "training")
-        for index in indices:
-            write_kitti_frame(
-                folder,
-                f"{index:06d}",
-                rig=rig,
-                options=options,
-                rng=frame_rng(seed, index),
-                labelled=name != "test",
-                png_level=png_level,
-            )
-            done += 1
-            if on_frame is not None:
-                on_frame(done, frames)
+    tests = set(splits.get("test", []))
+    job = partial(
+        _write_kitti_index, out=out, tests=tests, options=options, seed=seed, png_level=png_level
+    )
+    order = [index for indices in splits.values() for index in indices]
+    map_frames(job, order, workers=workers, on_frame=on_frame)
     for name, indices in splits.items():
         atomic_write_text(out / "ImageSets" / f"{name}.txt", "".join(f"{i:06d}\n" for i in indices))
     write_meta(
