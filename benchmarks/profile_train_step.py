@@ -3,6 +3,7 @@ own loop (the loader in the main process, one thread, as ``cod run`` trains on a
 
     python benchmarks/profile_train_step.py --root DATA [--kind cod|lidar|image]
         [--detector pillarnet] [--steps 30] [--top 25]
+        [--no-profile]
 
 DATA is a synthetic KITTI-format folder (``cod data synth``, or one ``cod run`` cached).
 Prints the seconds per step and the functions with the most cumulative and own time.
@@ -24,6 +25,7 @@ def main() -> None:
     parser.add_argument("--detector", default="pillarnet")
     parser.add_argument("--steps", type=int, default=30)
     parser.add_argument("--top", type=int, default=25)
+    parser.add_argument("--no-profile", action="store_true", help="only time the steps")
     args = parser.parse_args()
 
     from pathlib import Path
@@ -46,17 +48,37 @@ def main() -> None:
         "eval.precise_bn_frames=0",
         "runtime.threads=1",
         "runtime.num_workers=0",
+        "data.cache_frames=true",  # as cod run trains
     ]
     config = load_run_config("tiny", overrides=overrides)
+    import statistics
+
+    from cod_core.engine import trainer
+
+    step_seconds: list[float] = []
+    plain_step = trainer._Run.train_step
+
+    def timed_step(run, batch):
+        tick = time.perf_counter()
+        result = plain_step(run, batch)
+        step_seconds.append(time.perf_counter() - tick)
+        return result
+
+    trainer._Run.train_step = timed_step
     with tempfile.TemporaryDirectory() as out:
         profile = cProfile.Profile()
         start = time.perf_counter()
-        profile.enable()
+        if not args.no_profile:
+            profile.enable()
         train(config, out_dir=Path(out), progress=False)
         profile.disable()
         seconds = time.perf_counter() - start
-    print(f"{args.kind} {args.detector}: {seconds / args.steps:.3f} s per step "
-          f"({args.steps} steps, end-of-training check included)")  # fmt: skip
+    print(f"{args.kind} {args.detector}: "
+          f"{seconds / args.steps:.3f} s per step "
+          f"({args.steps} steps, start-up and end-of-training check included); "
+          f"median forward+backward+update {statistics.median(step_seconds[2:]):.3f} s")  # fmt: skip
+    if args.no_profile:
+        return
     stats = pstats.Stats(profile)
     stats.sort_stats("cumulative").print_stats(args.top)
     stats.sort_stats("tottime").print_stats(args.top)
