@@ -107,8 +107,24 @@ def test_engine_turns_both_on_for_training_only(synthetic_kitti, train):
             f'data.root="{synthetic_kitti}"',
             'data.calibration_noise="paper"',
             "data.cache_frames=true",
+            "data.noise_per_epoch=true",
         ],
     )
     dataset = build_dataset(config, "train", train=train)
     assert dataset.noise_per_epoch is train
     assert (dataset._kept is not None) is train
+
+
+def test_default_training_keeps_one_draw_per_frame(synthetic_kitti):
+    """The default (measured on synthetic seed 1 at the tiny budget, see the README): each
+    training frame keeps its one seeded draw, and frames are read from disk."""
+    from cod_core.engine import load_run_config
+    from cod_core.engine.data import build_dataset
+
+    config = load_run_config(
+        "tiny",
+        overrides=['data.dataset="kitti"', f'data.root="{synthetic_kitti}"',
+                   'data.calibration_noise="paper"'],
+    )  # fmt: skip
+    dataset = build_dataset(config, "train", train=True)
+    assert dataset.noise_per_epoch is False and dataset._kept is None

@@ -60,16 +60,18 @@ class Budget:
 
 #: Default budgets per preset (``quick`` is the smoke look; its numbers are not the benchmark).
 #: tiny: every model gets the same number of steps, so that "COD vs the detector trained alone"
-#: and "COD vs a separate RT-DETR" compare equal training. 1200 is about what the 15-minute budget
-#: allows COD on an idle core (0.6 s/step measured); a probe on a synthetic set of another seed
-#: (``--data-seed 1``) showed its AP still rising at 900 steps. Never set on the reported frames.
+#: and "COD vs a separate RT-DETR" compare equal training. 640 steps (8 epochs of the 160 frames)
+#: is what fits the issue's 15 minutes on a 2-core AMD EPYC at 2.0 GHz (COD 1.13 s/step beside the
+#: other trainings; 1200 steps took 28.5 minutes there). Checked on a synthetic set of another
+#: seed (``--data-seed 1``): every claim and floor held at 640 steps, with less margin than at
+#: 1200. Never set on the reported frames.
 BUDGETS: dict[str, Budget] = {
     "tiny": Budget(
         train_frames=160,
         val_frames=40,
-        cod_steps=1200,
-        image_steps=1200,
-        lidar_steps=1200,
+        cod_steps=640,
+        image_steps=640,
+        lidar_steps=640,
         batch_size=2,
     ),
     "quick": Budget(
