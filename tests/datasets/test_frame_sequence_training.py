@@ -81,6 +81,30 @@ def test_kept_frames_are_read_once_and_equal_to_read_ones(synthetic_kitti, monke
     assert sorted(reads) == sorted(kept.frame_ids)
 
 
+def test_kept_frames_with_noise_per_epoch_are_read_once_and_drawn_anew(
+    synthetic_kitti, monkeypatch
+):
+    """Per-epoch noise: the frame is kept as read, and noise and crop are applied each time."""
+    plain = KittiDataset(synthetic_kitti, "train", calibration_noise=NOISE, fov_only=True)
+    kept = KittiDataset(synthetic_kitti, "train", calibration_noise=NOISE, fov_only=True)
+    for dataset in (plain, kept):
+        dataset.draw_noise_per_epoch()
+    kept.keep_frames_in_memory()
+    reads: list[str] = []
+    load = kept.load
+    monkeypatch.setattr(kept, "load", lambda frame_id: reads.append(frame_id) or load(frame_id))
+    trs = []
+    for epoch in (0, 1):
+        plain.set_epoch(epoch)
+        kept.set_epoch(epoch)
+        a, b = plain[0], kept[0]
+        np.testing.assert_array_equal(a.calib_used.Tr_velo_to_cam, b.calib_used.Tr_velo_to_cam)
+        np.testing.assert_array_equal(a.points, b.points)
+        trs.append(b.calib_used.Tr_velo_to_cam)
+    assert not np.allclose(trs[0], trs[1])
+    assert reads == [kept.frame_ids[0]]
+
+
 def test_a_caller_that_writes_into_a_kept_frame_does_not_change_it(synthetic_kitti):
     kept = KittiDataset(synthetic_kitti, "train")
     kept.keep_frames_in_memory()

@@ -44,7 +44,7 @@ class FrameSequence(Sequence[Frame]):
         self.augment = augment
         self.epoch = 0
         self.noise_per_epoch = False
-        self._kept: dict[str, Frame] | None = None
+        self._kept: dict[tuple[str, str], Frame] | None = None
 
     # ------------------------------------------------------------------ to implement
     @property
@@ -76,16 +76,22 @@ class FrameSequence(Sequence[Frame]):
         n = len(self)
         if not -n <= index < n:
             raise IndexError(f"frame index {index} out of range for {n} frames")
-        return self.prepare(self._read(self.frame_ids[index % n]))
-
-    def _read(self, frame_id: str) -> Frame:
+        frame_id = self.frame_ids[index % n]
         if self._kept is None:
-            return self.load(frame_id)
-        frame = self._kept.get(frame_id)
+            return self.prepare(self.load(frame_id))
+        if self.augment is None and not self.noise_per_epoch:
+            # prepare() gives this frame the same noise and crop in every epoch: keep its result
+            return self._kept_copy(
+                ("prepared", frame_id), lambda: self.prepare(self.load(frame_id))
+            )
+        return self.prepare(self._kept_copy(("read", frame_id), lambda: self.load(frame_id)))
+
+    def _kept_copy(self, key: tuple[str, str], make) -> Frame:
+        frame = self._kept.get(key)
         if frame is None:
-            frame = self._kept[frame_id] = self.load(frame_id)
-        # a copy (2 ms for a KITTI frame, vs 30 ms to read one): what the caller does to its
-        # arrays never reaches the kept frame
+            frame = self._kept[key] = make()
+        # a copy (2 ms for a KITTI frame, vs 30 ms to read one and 18 ms to crop it): what the
+        # caller does to its arrays never reaches the kept frame
         return copy.deepcopy(frame)
 
     def set_epoch(self, epoch: int) -> None:
@@ -94,9 +100,10 @@ class FrameSequence(Sequence[Frame]):
         self.epoch = int(epoch)
 
     def keep_frames_in_memory(self) -> None:
-        """Keep every frame once read (before noise, crop and augmentation) and serve a copy of
-        it after: for a set small enough to hold, which is otherwise read from disk once per
-        epoch. The memory is per process: a DataLoader worker keeps its own."""
+        """Keep every frame once read and serve a copy of it after: for a set small enough to
+        hold, which is otherwise read from disk once per epoch. Kept after noise and crop when
+        those are the same in every epoch (no augmentation, no per-epoch noise), else as read.
+        The memory is per process: a DataLoader worker keeps its own."""
         if self._kept is None:
             self._kept = {}
 
