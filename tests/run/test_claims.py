@@ -86,3 +86,13 @@ def test_dair_collapse_needs_twice_the_projection():
     }
     scores["projection-none"] = _scores(15.1, 0.0, 1.0)
     assert not dair_verdicts(scores)[0].passed
+
+
+def test_a_class_neither_method_finds_is_marked_untested():
+    scores = _run(
+        **{"cod-paper": _scores(60.0, 75.0, 0.0), "matching-paper": _scores(40.0, 76.0, 0.0)}
+    )
+    numbers = _verdicts(scores)["noisy_cp"].numbers
+    assert numbers.count("untested: neither method finds one") == len(CLASS_NAMES)
+    scores["cod-paper"] = _scores(60.0, 75.0, 5.0)
+    assert "untested" not in _verdicts(scores)["noisy_cp"].numbers

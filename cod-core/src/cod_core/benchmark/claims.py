@@ -52,6 +52,16 @@ def _ap3d_car(scores: Mapping[str, Any]) -> float:
     return ap_value(scores, "Car", "3d", overlaps="loose") or 0.0
 
 
+def _cp_numbers(cod: Mapping[str, float], matching: Mapping[str, float]) -> str:
+    """``Car 74.1 vs 57.1, ...``; a class neither method finds once is marked untested, since
+    ``0 >= 0`` holds without telling anything about consistency."""
+    return ", ".join(
+        f"{c} {cod[c]:.1f} vs {matching[c]:.1f}"
+        + (" (untested: neither method finds one)" if cod[c] == 0 and matching[c] == 0 else "")
+        for c in CLASS_NAMES
+    )
+
+
 def kitti_verdicts(scores: Mapping[str, Mapping[str, Any]]) -> list[Verdict]:
     """The four claims and two floors of the synthetic KITTI-format benchmark."""
     out = []
@@ -75,7 +85,7 @@ def kitti_verdicts(scores: Mapping[str, Mapping[str, Any]]) -> list[Verdict]:
             key="noisy_cp",
             kind="claim",
             statement="under paper noise, COD's CP >= matching's CP for each class",
-            numbers=", ".join(f"{c} {cp_cod[c]:.1f} vs {cp_match[c]:.1f}" for c in CLASS_NAMES),
+            numbers=_cp_numbers(cp_cod, cp_match),
             passed=all(cp_cod[c] >= cp_match[c] for c in CLASS_NAMES),
         )
     )
@@ -160,7 +170,7 @@ def dair_verdicts(
             key="dair_cp",
             kind="claim",
             statement="on DAIR-V2X-I, COD's CP >= matching's CP for each class",
-            numbers=", ".join(f"{c} {cp_cod[c]:.1f} vs {cp_match[c]:.1f}" for c in CLASS_NAMES),
+            numbers=_cp_numbers(cp_cod, cp_match),
             passed=all(cp_cod[c] >= cp_match[c] for c in CLASS_NAMES),
         ),
     ]
