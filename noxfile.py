@@ -23,6 +23,11 @@ CONSTRAINTS = ("-c", "constraints.txt")
 #: The packages in dependency order; every session installs a prefix of this list.
 PACKAGES = ["cod-eval[plot]", "cod-core", "cod-datasets", "cod-detectors[spconv]"]
 TEST_REQUIREMENTS = ("-r", "tests/requirements.txt")
+#: pytest-xdist: the suite on two worker processes, one torch thread each (the 2-core CI machine;
+#: tests are independent processes' work, so two workers nearly halve the wall time)
+XDIST = ("-n", "2")
+#: one BLAS/OpenMP thread per worker, as torch's (tests/conftest.py): more only contend on 2 cores
+ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 #: The overfit tests CI runs, the cheapest honest ones of their kind: each trains a tiny preset on
 #: 8 frames (toy frames hold 49 moderate cars, enough for R40 AP 100) or 8 rendered images and
 #: asserts AP >= 90. Measured one at a time on 2 shared cores, OMP_NUM_THREADS=1:
@@ -45,7 +50,9 @@ def _install_all(session: nox.Session) -> None:
 def tests(session: nox.Session) -> None:
     """All packages installed editable; the default (fast) pytest suite, spconv required."""
     _install_all(session)
-    session.run("pytest", "-q", *session.posargs, env={"COD_REQUIRE_SPCONV": "1"})
+    session.run(
+        "pytest", "-q", *XDIST, *session.posargs, env={**ONE_THREAD, "COD_REQUIRE_SPCONV": "1"}
+    )
 
 
 @nox.session
@@ -53,7 +60,9 @@ def learning_gate(session: nox.Session) -> None:
     """One anchor detector, one centre detector and RT-DETR must overfit (:data:`LEARNING_GATE`)."""
     editable = [arg for package in PACKAGES for arg in ("-e", f"./{package.split('[')[0]}")]
     session.install(*CONSTRAINTS, *TEST_REQUIREMENTS, *editable)  # spconv is not needed here
-    session.run("pytest", "-q", "-m", "slow", *LEARNING_GATE, *session.posargs)
+    session.run(
+        "pytest", "-q", *XDIST, "-m", "slow", *LEARNING_GATE, *session.posargs, env=ONE_THREAD
+    )
 
 
 @nox.session
