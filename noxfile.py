@@ -1,12 +1,13 @@
 """Sessions for COD: one per package concern, driven by a list, plus lint.
 
-    nox -s tests eval_standalone example_plugin lint learning_gate   # what CI runs
+    nox -s tests eval_standalone example_plugin lint     # what CI runs
     nox -s slow                                          # end-to-end and overfitting tests
 
-CI gates learning: ``learning_gate`` runs three of the slow overfit tests (one anchor detector,
-one centre detector, RT-DETR), so a change that stops the models from learning fails CI, not
-only the slow suite. ``tests`` sets ``COD_REQUIRE_SPCONV=1``: the spconv reference tests fail
-instead of skipping when spconv is missing.
+CI gates learning: ``tests`` also runs three of the slow overfit tests (one anchor detector,
+one centre detector, RT-DETR; marked ``learning_gate``, which ``nox -s learning_gate`` runs
+alone), so a change that stops the models from learning fails CI, not only the slow suite.
+``tests`` sets ``COD_REQUIRE_SPCONV=1``: the spconv reference tests fail instead of skipping
+when spconv is missing.
 
 Every install goes through ``constraints.txt`` so that torch stays the CPU 2.13.0 wheel.
 """
@@ -17,7 +18,7 @@ import nox
 
 nox.options.default_venv_backend = "venv"
 nox.options.reuse_existing_virtualenvs = False
-nox.options.sessions = ["tests", "eval_standalone", "example_plugin", "lint", "learning_gate"]
+nox.options.sessions = ["tests", "eval_standalone", "example_plugin", "lint"]
 
 CONSTRAINTS = ("-c", "constraints.txt")
 #: The packages in dependency order; every session installs a prefix of this list.
@@ -25,20 +26,16 @@ PACKAGES = ["cod-eval[plot]", "cod-core", "cod-datasets", "cod-detectors[spconv]
 TEST_REQUIREMENTS = ("-r", "tests/requirements.txt")
 #: pytest-xdist: the suite on two worker processes, one torch thread each (the 2-core CI machine;
 #: tests are independent processes' work, so two workers nearly halve the wall time)
-XDIST = ("-n", "2")
+XDIST = ("-n", "2", "--dist", "worksteal")
 #: one BLAS/OpenMP thread per worker, as torch's (tests/conftest.py): more only contend on 2 cores
 ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-#: The overfit tests CI runs, the cheapest honest ones of their kind: each trains a tiny preset on
-#: 8 frames (toy frames hold 49 moderate cars, enough for R40 AP 100) or 8 rendered images and
-#: asserts AP >= 90. Measured one at a time on 2 shared cores, OMP_NUM_THREADS=1:
+#: The overfit tests CI runs (marked ``learning_gate``), the cheapest honest ones of their kind: each
+#: trains a tiny preset on 8 frames (toy frames hold 49 moderate cars, enough for R40 AP 100) or
+#: 8 rendered images and asserts AP >= 90: PointPillars and PillarNet on toy frames, RT-DETR.
+#: Measured one at a time on 2 shared cores, OMP_NUM_THREADS=1 (the earlier, faster machine):
 #: PointPillars 41 s (SECOND 57 s), PillarNet 112 s (CenterPoint 147 s), RT-DETR 44 s; the
-#: synthetic-frame variants cost more (PointPillars 77 s, PillarNet 451 s). All three in one run:
-#: 177 s of CPU (464 s wall at load average 7 on those 2 cores).
-LEARNING_GATE = (
-    "tests/detectors/test_overfit.py::test_anchor_detector_overfits_eight_frames[pointpillars-toy]",
-    "tests/detectors/test_overfit.py::test_centre_detector_overfits_eight_frames[pillarnet-toy]",
-    "tests/rtdetr/test_overfit.py::test_tiny_overfits_eight_rendered_images",
-)
+#: synthetic-frame variants cost more (PointPillars 77 s, PillarNet 451 s).
+LEARNING_GATE_MARKER = "learning_gate"
 
 
 def _install_all(session: nox.Session) -> None:
@@ -48,20 +45,23 @@ def _install_all(session: nox.Session) -> None:
 
 @nox.session
 def tests(session: nox.Session) -> None:
-    """All packages installed editable; the default (fast) pytest suite, spconv required."""
+    """All packages installed editable; the default (fast) pytest suite plus the learning gate
+    (one environment, one pool of two workers), spconv required."""
     _install_all(session)
     session.run(
-        "pytest", "-q", *XDIST, *session.posargs, env={**ONE_THREAD, "COD_REQUIRE_SPCONV": "1"}
-    )
+        "pytest", "-q", *XDIST, "-m", f"not slow or {LEARNING_GATE_MARKER}", *session.posargs,
+        env={**ONE_THREAD, "COD_REQUIRE_SPCONV": "1"},
+    )  # fmt: skip
 
 
 @nox.session
 def learning_gate(session: nox.Session) -> None:
-    """One anchor detector, one centre detector and RT-DETR must overfit (:data:`LEARNING_GATE`)."""
+    """Only the learning gate: one anchor detector, one centre detector and RT-DETR must overfit
+    (the tests marked ``learning_gate``; ``tests`` runs them too)."""
     editable = [arg for package in PACKAGES for arg in ("-e", f"./{package.split('[')[0]}")]
     session.install(*CONSTRAINTS, *TEST_REQUIREMENTS, *editable)  # spconv is not needed here
     session.run(
-        "pytest", "-q", *XDIST, "-m", "slow", *LEARNING_GATE, *session.posargs, env=ONE_THREAD
+        "pytest", "-q", *XDIST, "-m", LEARNING_GATE_MARKER, *session.posargs, env=ONE_THREAD
     )
 
 

@@ -87,9 +87,21 @@ def run_overfit(name: str, frames: list, steps: int) -> float:
     return ap
 
 
+#: CI's learning gate (``nox -s tests`` runs it with the fast suite): the cheapest honest overfit
+#: test of each kind, one anchor detector and one centre detector
+_GATE = pytest.mark.learning_gate
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("source", ["toy", "synthetic"])
-@pytest.mark.parametrize("name", ["pointpillars", "second"])
+@pytest.mark.parametrize(
+    ("name", "source"),
+    [
+        pytest.param("pointpillars", "toy", marks=_GATE),
+        ("pointpillars", "synthetic"),
+        ("second", "toy"),
+        ("second", "synthetic"),
+    ],
+)
 def test_anchor_detector_overfits_eight_frames(
     name: str, source: str, tmp_path_factory: pytest.TempPathFactory
 ) -> None:
@@ -98,8 +110,15 @@ def test_anchor_detector_overfits_eight_frames(
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("source", ["toy", "synthetic"])
-@pytest.mark.parametrize("name", ["pillarnet", "centerpoint"])
+@pytest.mark.parametrize(
+    ("name", "source"),
+    [
+        pytest.param("pillarnet", "toy", marks=_GATE),
+        ("pillarnet", "synthetic"),
+        ("centerpoint", "toy"),
+        ("centerpoint", "synthetic"),
+    ],
+)
 def test_centre_detector_overfits_eight_frames(
     name: str, source: str, tmp_path_factory: pytest.TempPathFactory
 ) -> None:

@@ -144,6 +144,7 @@ def _evaluate(model, post, images, targets) -> float:
 
 
 @pytest.mark.slow
+@pytest.mark.learning_gate  # CI's learning gate runs it with the fast suite
 def test_tiny_overfits_eight_rendered_images():
     torch.manual_seed(0)
     images, targets = render_scenes(seed=0)
