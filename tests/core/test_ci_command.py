@@ -1,6 +1,6 @@
 """The README's test command is what CI runs: ``.ci/run`` extracts it, it installs nox into the
-project's ``.venv`` (never the system interpreter), it runs every default nox session, and the
-learning gate's node ids name real slow tests."""
+project's ``.venv`` (never the system interpreter), it runs every default nox session, the
+``tests`` session runs the learning gate too, and the gate marks three real slow tests."""
 
 from __future__ import annotations
 
@@ -57,23 +57,41 @@ def test_nox_goes_into_the_venv_not_the_system_python(test_command: str) -> None
     assert "python3 -m pip" not in test_command
 
 
+def _session_source(name: str) -> str:
+    """The source of the nox session function ``name`` in noxfile.py."""
+    text = (ROOT / "noxfile.py").read_text()
+    for node in ast.parse(text).body:
+        if isinstance(node, ast.FunctionDef) and node.name == name:
+            return ast.get_source_segment(text, node) or ""
+    raise AssertionError(f"noxfile.py defines no session {name}")
+
+
 def test_ci_runs_every_default_session(test_command: str) -> None:
     listed = test_command.split(".venv/bin/nox -s ", 1)[1].split()
     assert set(listed) == set(_noxfile_constant("nox.options.sessions"))
-    assert "learning_gate" in listed
+    # the learning gate runs inside `tests`, beside the fast suite
+    assert "tests" in listed
+    assert 'f"not slow or {LEARNING_GATE_MARKER}"' in _session_source("tests")
 
 
 def test_learning_gate_names_real_slow_tests() -> None:
-    gate = _noxfile_constant("LEARNING_GATE")
+    marker = _noxfile_constant("LEARNING_GATE_MARKER")
+    collect = ["--collect-only", "-q", "-p", "no:cacheprovider"]
+    found = {}
+    for expression in (marker, f"slow and {marker}"):
+        done = subprocess.run(
+            [sys.executable, "-m", "pytest", *collect, "-m", expression],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=300,
+        )
+        assert done.returncode == 0, done.stdout + done.stderr
+        found[expression] = sorted(
+            line for line in done.stdout.splitlines() if line.startswith("tests/")
+        )
+    gate = found[marker]
+    assert gate == found[f"slow and {marker}"]  # every gate test is a slow test
+    assert len(gate) == 3, gate
     names = " ".join(gate)
     assert "anchor_detector" in names and "centre_detector" in names and "rtdetr" in names
-    collect = ["--collect-only", "-q", "-p", "no:cacheprovider", "-m", "slow"]
-    done = subprocess.run(
-        [sys.executable, "-m", "pytest", *collect, *gate],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=300,
-    )
-    assert done.returncode == 0, done.stdout + done.stderr
-    assert f"{len(gate)} tests collected" in done.stdout
