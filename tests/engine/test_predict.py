@@ -13,7 +13,14 @@ import pytest
 from click.testing import CliRunner
 
 from cod_core.cli.main import build_cli
-from cod_core.engine import load_run_config, predict, train
+from cod_core.engine import (
+    ImageDetectionCache,
+    MethodError,
+    load_run_config,
+    predict,
+    predict_methods,
+    train,
+)
 from cod_eval.cli import main as cod_eval_cli
 
 VAL_FRAMES = ("000008", "000009")
@@ -167,3 +174,71 @@ def test_resume_with_another_detector_is_one_line(synthetic_root, tmp_path):
     code, output = _run(*base, "--detector", "second", "--resume")
     assert code == 1 and "checkpoint of another model: detector is 'pointpillars'" in output
     assert len(output.strip().splitlines()) == 1
+
+
+def _files(folder: Path) -> dict[str, str]:
+    """Every result file under ``folder`` (data, image_only, label_2) by relative path."""
+    return {
+        str(p.relative_to(folder)): p.read_text()
+        for sub in ("data", "image_only", "label_2")
+        for p in sorted((folder / sub).glob("*.txt"))
+    }
+
+
+def test_methods_sharing_a_pass_write_what_each_alone_writes(checkpoints, tmp_path):
+    lidar, image = checkpoints["lidar"], checkpoints["image"]
+    noise = "rot=0.02,trans=0.1"
+    together = predict_methods(
+        checkpoint=lidar, image_checkpoint=image, calib_noise=noise, seed=5, progress=False,
+        out_dirs={"projection": tmp_path / "p", "matching": tmp_path / "m"},
+    )  # fmt: skip
+    assert set(together) == {"projection", "matching"}
+    for method in ("projection", "matching"):
+        alone = predict(
+            checkpoint=lidar, image_checkpoint=image if method == "matching" else None,
+            method=method, calib_noise=noise, seed=5, progress=False,
+            out_dir=tmp_path / f"{method}-alone",
+        )  # fmt: skip
+        shared = _files(together[method])
+        assert shared == _files(alone)
+        assert any(text.strip() for name, text in shared.items() if name.startswith("data"))
+        meta = json.loads((together[method] / "meta.json").read_text())
+        assert meta["method"] == method
+        assert meta["pass_shared_with"] == [{"projection": "matching"}.get(method, "projection")]
+        assert (meta["image_checkpoint"] is not None) == (method == "matching")
+
+
+def test_cod_and_its_3d_branch_share_a_pass(checkpoints, tmp_path):
+    cod = checkpoints["cod"]
+    together = predict_methods(
+        checkpoint=cod, progress=False,
+        out_dirs={"cod": tmp_path / "cod", "projection": tmp_path / "cod3d"},
+    )  # fmt: skip
+    for method, name in (("cod", "cod"), ("projection", "cod3d")):
+        alone = predict(checkpoint=cod, method=method, progress=False,
+                        out_dir=tmp_path / f"{name}-alone")  # fmt: skip
+        assert _files(together[method]) == _files(alone)
+        assert _files(alone)  # the frames were written
+
+
+def test_image_detections_are_shared_across_noise_settings(checkpoints, tmp_path):
+    cache = ImageDetectionCache()
+    lidar, image = checkpoints["lidar"], checkpoints["image"]
+    for noise in (None, "paper"):
+        shared = predict_methods(
+            checkpoint=lidar, image_checkpoint=image, calib_noise=noise, progress=False,
+            out_dirs={"matching": tmp_path / f"shared-{noise}"}, image_cache=cache,
+        )["matching"]  # fmt: skip
+        alone = predict(checkpoint=lidar, image_checkpoint=image, method="matching",
+                        calib_noise=noise, progress=False, out_dir=tmp_path / f"alone-{noise}")  # fmt: skip
+        assert _files(shared) == _files(alone)
+    batches = -(-len(VAL_FRAMES) // 2)  # the tiny preset's batch size is 2
+    assert cache.hits == batches  # the second setting ran no image forward
+
+
+def test_cod_and_matching_cannot_share_a_pass(checkpoints, tmp_path):
+    with pytest.raises(MethodError, match="different input sizes"):
+        predict_methods(
+            checkpoint=checkpoints["cod"], image_checkpoint=checkpoints["image"], progress=False,
+            out_dirs={"cod": tmp_path / "c", "matching": tmp_path / "m"},
+        )  # fmt: skip

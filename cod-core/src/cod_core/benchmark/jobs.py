@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -73,31 +74,54 @@ def _train_distributed(*, config: dict[str, Any], out_dir: Path, resume: bool, d
     return last_step(out_dir / "log.jsonl")
 
 
-def predict_jobs(*, predictions: list[dict[str, Any]]) -> None:
-    """Predict the validation split once per entry (``cod_core.engine.predict`` keywords plus
-    ``done_file``), in order; each finished prediction writes its ``done_file``."""
-    from cod_core.benchmark.shared_head import is_shared_head, predict_matching_shared_head
-    from cod_core.engine import predict
+def claim(claims: Path, name: str) -> bool:
+    """Whether this process is the first to claim ``name`` (an exclusively created file)."""
+    claims.mkdir(parents=True, exist_ok=True)
+    try:
+        os.close(os.open(claims / f"{name}.claim", os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except FileExistsError:
+        return False
+    return True
 
-    for entry in predictions:
-        entry = dict(entry)
-        done_file = Path(entry.pop("done_file"))
-        if done_file.is_file():
+
+def predict_jobs(*, groups: list[dict[str, Any]], claims: str) -> None:
+    """Predict the validation split, one pass per group that no other worker claimed first.
+
+    A group (``BenchmarkRun.prediction_groups``) is one checkpoint under one noise setting with
+    ``outputs``, each ``{"method", "out_dir", "done_file"}``; every finished prediction writes its
+    ``done_file``. The separate RT-DETR's detections are shared between this worker's passes
+    (:class:`~cod_core.engine.ImageDetectionCache`).
+    """
+    from cod_core.benchmark.shared_head import predict_matching_shared_head
+    from cod_core.engine import ImageDetectionCache, predict_methods
+
+    image_cache = ImageDetectionCache()
+    for group in groups:
+        outputs = [o for o in group["outputs"] if not Path(o["done_file"]).is_file()]
+        if not outputs or not claim(Path(claims), group["name"]):
             continue
-        if is_shared_head(entry):
-            out = predict_matching_shared_head(
-                checkpoint=Path(entry["checkpoint"]),
-                cod_checkpoint=Path(entry["image_checkpoint"]),
-                out_dir=Path(entry["out_dir"]),
-                calib_noise=entry["calib_noise"],
-                seed=entry["seed"],
-                split=entry["split"],
+        if group["shared_image_head"]:
+            (output,) = outputs
+            predict_matching_shared_head(
+                checkpoint=Path(group["checkpoint"]),
+                cod_checkpoint=Path(group["image_checkpoint"]),
+                out_dir=Path(output["out_dir"]),
+                calib_noise=group["calib_noise"],
+                seed=group["seed"],
+                split=group["split"],
             )
-            atomic_write_json(done_file, {"out_dir": str(out)})
-            continue
-        entry["checkpoint"] = Path(entry["checkpoint"])
-        entry["out_dir"] = Path(entry["out_dir"])
-        if entry.get("image_checkpoint") is not None:
-            entry["image_checkpoint"] = Path(entry["image_checkpoint"])
-        out = predict(progress=False, **entry)
-        atomic_write_json(done_file, {"out_dir": str(out)})
+        else:
+            predict_methods(
+                checkpoint=Path(group["checkpoint"]),
+                out_dirs={o["method"]: Path(o["out_dir"]) for o in outputs},
+                image_checkpoint=None
+                if group["image_checkpoint"] is None
+                else Path(group["image_checkpoint"]),
+                calib_noise=group["calib_noise"],
+                seed=group["seed"],
+                split=group["split"],
+                progress=False,
+                image_cache=image_cache,
+            )
+        for output in outputs:
+            atomic_write_json(Path(output["done_file"]), {"out_dir": output["out_dir"]})

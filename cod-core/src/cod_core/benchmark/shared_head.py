@@ -96,9 +96,4 @@ def predict_matching_shared_head(
     return out_dir
 
 
-def is_shared_head(entry: dict[str, Any]) -> bool:
-    """Whether a predict-stage entry asks for the shared-head matching."""
-    return bool(entry.get("shared_image_head"))
-
-
-__all__ = ["is_shared_head", "predict_matching_shared_head"]
+__all__ = ["predict_matching_shared_head"]

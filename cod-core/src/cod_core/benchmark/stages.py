@@ -228,40 +228,71 @@ class BenchmarkRun:
     def prediction_dir(self, name: str) -> Path:
         return self.root / "predict" / name
 
-    def stage_predict(self, data: dict[str, Any]) -> dict[str, Any]:
-        entries = []
+    def prediction_groups(self) -> list[dict[str, Any]]:
+        """The unfinished predictions as passes over the validation frames.
+
+        Predictions of one checkpoint under one noise setting share a pass
+        (:func:`cod_core.engine.predict_methods`): ``projection`` and ``matching`` of the
+        detector alone, ``cod`` and its 3D branch alone (``cod3d``). ``matching`` through COD's
+        own image head (``--shared-image-head``) is a pass of its own.
+        """
+        groups: list[dict[str, Any]] = []
         for p in self.plan.predictions:
             done = self.dir.marker_path(f"predict.{p.name}")
             if done.is_file():
                 continue
-            entry = {
-                "checkpoint": str(self.checkpoint(p.model)),
-                "out_dir": str(self.prediction_dir(p.name)),
-                "method": p.method,
-                "split": "val",
-                "calib_noise": p.noise,
-                "seed": self.plan.settings.seed,
-                "done_file": str(done),
-            }
-            if p.image_model is not None:
-                entry["image_checkpoint"] = str(self.checkpoint(p.image_model))
-                if self.plan.training(p.image_model).kind == "cod":
-                    entry["shared_image_head"] = True
-            entries.append(entry)
-        slots = parallel_slots(self.plan)
-        groups = [entries[i::slots] for i in range(slots) if entries[i::slots]]
+            output = {"method": p.method, "out_dir": str(self.prediction_dir(p.name)),
+                      "done_file": str(done)}  # fmt: skip
+            shared_head = (
+                p.image_model is not None and self.plan.training(p.image_model).kind == "cod"
+            )
+            image = None if p.image_model is None else str(self.checkpoint(p.image_model))
+            for group in groups:
+                methods = {o["method"] for o in group["outputs"]}
+                if (
+                    not shared_head
+                    and not group["shared_image_head"]
+                    and group["checkpoint"] == str(self.checkpoint(p.model))
+                    and group["calib_noise"] == p.noise
+                    and p.method not in methods
+                    and not {"cod", "matching"} <= methods | {p.method}
+                    and (image is None or group["image_checkpoint"] in (None, image))
+                ):
+                    group["outputs"].append(output)
+                    group["image_checkpoint"] = group["image_checkpoint"] or image
+                    break
+            else:
+                groups.append({
+                    "name": p.name,
+                    "checkpoint": str(self.checkpoint(p.model)),
+                    "image_checkpoint": image,
+                    "shared_image_head": shared_head,
+                    "calib_noise": p.noise,
+                    "seed": self.plan.settings.seed,
+                    "split": "val",
+                    "outputs": [output],
+                })  # fmt: skip
+        return groups
+
+    def stage_predict(self, data: dict[str, Any]) -> dict[str, Any]:
+        groups = self.prediction_groups()
+        done_files = [Path(o["done_file"]) for g in groups for o in g["outputs"]]
+        slots = min(parallel_slots(self.plan), len(groups))
         if groups:
-            with JobProgress.counting(
-                len(entries), [Path(e["done_file"]) for e in entries]
-            ) as progress:
+            # the workers take the passes in order, each the next one nobody has claimed
+            claims = self.root / "predict" / ".claims"
+            if claims.is_dir():
+                for stale in claims.iterdir():
+                    stale.unlink()
+            with JobProgress.counting(len(done_files), done_files) as progress:
                 run_jobs(
                     [
                         Job(
                             name=f"predict{i}",
                             function="cod_core.benchmark.jobs:predict_jobs",
-                            kwargs={"predictions": g},
+                            kwargs={"groups": groups, "claims": str(claims)},
                         )
-                        for i, g in enumerate(groups)
+                        for i in range(slots)
                     ],
                     workdir=self.root / "predict",
                     parallel=slots,

@@ -7,6 +7,8 @@
 - :func:`train` ``(config, *, out_dir, resume=False, progress=True) -> TrainResult``.
 - :func:`load_checkpoint` ``(path) -> (model, config)``.
 - :func:`predict` ``(*, checkpoint, out_dir, method="cod", ...) -> Path`` — the result layout.
+- :func:`predict_methods` ``(*, checkpoint, out_dirs={method: dir}, ...) -> dict`` — several
+  methods of one checkpoint in one pass over the frames (the same files as one ``predict`` each).
 - :func:`write_result_frame` ``(out_dir, frame, detections, class_names)`` — the one writer of
   result files.
 """
@@ -16,7 +18,13 @@ from cod_core.engine.config import ConfigError, dump_toml, load_run_config
 from cod_core.engine.data import FrameLoadError
 from cod_core.engine.models import build_model, model_identity
 from cod_core.engine.noise import NOISE_PRESETS, parse_calibration_noise
-from cod_core.engine.predict import METHODS, MethodError, predict
+from cod_core.engine.predict import (
+    METHODS,
+    ImageDetectionCache,
+    MethodError,
+    predict,
+    predict_methods,
+)
 from cod_core.engine.result_files import write_label_frame, write_result_frame
 from cod_core.engine.trainer import TrainResult, train
 
@@ -26,6 +34,7 @@ __all__ = [
     "CheckpointError",
     "ConfigError",
     "FrameLoadError",
+    "ImageDetectionCache",
     "MethodError",
     "TrainResult",
     "build_model",
@@ -35,6 +44,7 @@ __all__ = [
     "model_identity",
     "parse_calibration_noise",
     "predict",
+    "predict_methods",
     "train",
     "write_label_frame",
     "write_result_frame",

@@ -42,7 +42,7 @@ from cod_core.kitti_objects import MAX_CAMERA_TILT, camera_tilt
 from cod_eval import write_kitti_file
 from cod_eval.atomic import atomic_write_text
 
-__all__ = ["METHODS", "MethodError", "predict"]
+__all__ = ["METHODS", "ImageDetectionCache", "MethodError", "predict", "predict_methods"]
 
 METHODS = ("cod", "projection", "matching")
 RECTIFIED_FRAME = "rectified camera of the dataset's own calibration"
@@ -74,27 +74,82 @@ def _check_method(method: str, kind: str, image_kind: str | None, checkpoint: Pa
         raise MethodError(f"method matching needs an image (RT-DETR) checkpoint, got {what}")
 
 
-class _Predictor:
-    """Runs one method on a batch and returns its ConsistentDetections."""
+class ImageDetectionCache:
+    """A separate RT-DETR's detections per batch, kept across predictions in one process.
 
-    def __init__(self, method: str, model: nn.Module, kind: str, image_model: nn.Module | None):
-        self.method, self.kind, self.image_model = method, kind, image_model
-        self.detector = model if method == "cod" or kind == "lidar" else model.detector3d
-        target = image_model if method == "matching" else model if method == "cod" else None
+    The image-only detector reads only the images, which calibration noise does not touch: the
+    ``matching`` predictions of one checkpoint under several noise settings share its detections
+    instead of running it once per setting. Keys are the image checkpoint, the split's root and
+    name, the input size and the batch's frame ids, so only the same batch of the same images
+    hits; a hit returns the very detections the model gave for it.
+    """
+
+    def __init__(self) -> None:
+        self._detections: dict[tuple, list] = {}
+        self.hits = 0
+
+    def get(self, key: tuple, compute: Any) -> list:
+        """The detections stored under ``key``, or ``compute()`` stored there."""
+        if key in self._detections:
+            self.hits += 1
+            return self._detections[key]
+        detections = compute()
+        self._detections[key] = detections
+        return detections
+
+
+class _Predictor:
+    """Runs a set of methods of one checkpoint on a batch; returns ``{method: detections}``.
+
+    The 3D detector runs once per batch for all methods: ``projection`` and ``matching`` take
+    the same 3D detections, and beside ``cod`` on a ``cod`` checkpoint ``projection`` takes the
+    fusion's own raw 3D detections (``ConsistencyOutput.detections3d``), the 3D branch's output.
+    """
+
+    def __init__(
+        self,
+        methods: tuple[str, ...],
+        model: nn.Module,
+        kind: str,
+        image_model: nn.Module | None,
+        *,
+        image_cache: ImageDetectionCache | None = None,
+        image_key: tuple = (),
+    ):
+        self.methods, self.kind, self.image_model = methods, kind, image_model
+        self.model = model
+        self.detector = model if kind == "lidar" else model.detector3d
+        self.image_cache, self.image_key = image_cache, image_key
+        target = model if "cod" in methods else image_model if "matching" in methods else None
         self.input_size = None if target is None else input_size(target)
 
+    def _image_detections(self, batch: Any) -> list:
+        def compute() -> list:
+            return self.image_model(batch).detections
+
+        if self.image_cache is None:
+            return compute()
+        key = (*self.image_key, self.input_size, tuple(batch.frame_ids))
+        return self.image_cache.get(key, compute)
+
     @torch.no_grad()
-    def __call__(self, batch: Any) -> list:
+    def __call__(self, batch: Any) -> dict[str, list]:
         from cod_core.fusion import baselines
 
         batch.targets = None
-        if self.method == "cod":
-            return self.detector(batch).detections
-        detections3d = self.detector(batch).detections
-        if self.method == "projection":
-            return baselines.projection(detections3d, batch)
-        detections2d = self.image_model(batch).detections
-        return baselines.matching(detections3d, detections2d, batch)
+        out: dict[str, list] = {}
+        if "cod" in self.methods:
+            fused = self.model(batch)
+            out["cod"] = fused.detections
+            detections3d = fused.detections3d
+        else:
+            detections3d = self.detector(batch).detections
+        if "projection" in self.methods:
+            out["projection"] = baselines.projection(detections3d, batch)
+        if "matching" in self.methods:
+            detections2d = self._image_detections(batch)
+            out["matching"] = baselines.matching(detections3d, detections2d, batch)
+        return out
 
 
 def _clean_stale_staging(out_dir: Path) -> None:
@@ -144,7 +199,59 @@ def predict(
         CodInputError: bad checkpoint (CheckpointError), method (MethodError), dataset root or
             split, or a frame that fails to load (FrameLoadError, naming it).
     """
-    checkpoint, out_dir = Path(checkpoint), Path(out_dir)
+    written = predict_methods(
+        checkpoint=checkpoint,
+        out_dirs={method: out_dir},
+        split=split,
+        data_root=data_root,
+        dataset=dataset,
+        image_checkpoint=image_checkpoint,
+        calib_noise=calib_noise,
+        seed=seed,
+        progress=progress,
+        batch_size=batch_size,
+        num_workers=num_workers,
+    )
+    return written[method]
+
+
+def predict_methods(
+    *,
+    checkpoint: str | Path,
+    out_dirs: Mapping[str, str | Path],
+    split: str = "val",
+    data_root: str | Path | None = None,
+    dataset: str | None = None,
+    image_checkpoint: str | Path | None = None,
+    calib_noise: str | Mapping[str, Any] | None = None,
+    seed: int = 0,
+    progress: bool = True,
+    batch_size: int | None = None,
+    num_workers: int | None = None,
+    image_cache: ImageDetectionCache | None = None,
+) -> dict[str, Path]:
+    """:func:`predict` of several methods of one checkpoint in one pass over the frames.
+
+    ``out_dirs`` maps each method to its result folder. Each frame is loaded once and the 3D
+    detector runs once per batch for every method (see :class:`_Predictor`); each folder gets
+    exactly what :func:`predict` of its method alone writes. ``cod`` and ``matching`` read the
+    images at different models' input sizes, so they cannot share a pass. ``image_cache``
+    shares the separate RT-DETR's detections with other calls in this process
+    (:class:`ImageDetectionCache`). Returns ``{method: out_dir}``.
+
+    Raises:
+        CodInputError: as :func:`predict`; MethodError also for ``cod`` with ``matching``.
+    """
+    checkpoint = Path(checkpoint)
+    folders = {m: Path(d) for m, d in out_dirs.items()}
+    if not folders:
+        raise MethodError("predict_methods needs at least one method")
+    methods = tuple(m for m in METHODS if m in folders) + tuple(
+        m for m in folders if m not in METHODS
+    )
+    if "cod" in folders and "matching" in folders:
+        raise MethodError("methods cod and matching read images at different input sizes; "
+                          "predict them in two passes")  # fmt: skip
     model, config = load_checkpoint(checkpoint)
     kind = config["model"]["kind"]
     image_model, image_kind, image_config = None, None, None
@@ -157,7 +264,8 @@ def predict(
                 f"{config['model']['class_names']}",
                 path=image_checkpoint,
             )
-    _check_method(method, kind, image_kind, checkpoint)
+    for method in methods:
+        _check_method(method, kind, image_kind, checkpoint)
     set_thread_pools(config["runtime"]["threads"])
     data_config = json.loads(json.dumps(config))  # a deep copy
     if dataset is not None and dataset != data_config["data"]["dataset"]:
@@ -167,7 +275,12 @@ def predict(
         data_config["data"]["root"] = str(data_root)
     noise = parse_calibration_noise(calib_noise, seed=seed)
     frames = build_dataset(data_config, split, train=False, calibration_noise=noise, seed=seed)
-    predictor = _Predictor(method, model, kind, image_model)
+    image_key = ()
+    if image_checkpoint is not None:
+        image_key = (str(Path(image_checkpoint).resolve()), str(data_config["data"]["root"]), split)
+    predictor = _Predictor(
+        methods, model, kind, image_model, image_cache=image_cache, image_key=image_key
+    )
     class_names = tuple(config["model"]["class_names"])
     loader = frame_loader(
         frames,
@@ -177,51 +290,59 @@ def predict(
         num_workers=config["runtime"]["num_workers"] if num_workers is None else num_workers,
         with_ground_truth=True,
     )
-    out_dir.mkdir(parents=True, exist_ok=True)
-    _clean_stale_staging(out_dir)
-    staging = Path(tempfile.mkdtemp(prefix=_STAGING_PREFIX, dir=out_dir))
+    stagings = {}
+    for method, out_dir in folders.items():
+        out_dir.mkdir(parents=True, exist_ok=True)
+        _clean_stale_staging(out_dir)
+        stagings[method] = Path(tempfile.mkdtemp(prefix=_STAGING_PREFIX, dir=out_dir))
     started = time.time()
     tilted = False
     try:
         with progress_bar(progress) as bar:
-            task = bar.add_task(f"predict {method}", total=len(frames), info="")
+            task = bar.add_task(f"predict {', '.join(methods)}", total=len(frames), info="")
             for batch, ground_truth in batches(loader):
                 detections = predictor(batch)
                 tilted |= any(c is not None and camera_tilt(c) > MAX_CAMERA_TILT
                               for c in batch.calib)  # fmt: skip
-                for frame, det, gt in zip(batch_frames(batch), detections, ground_truth):
-                    write_result_frame(staging, frame, det, class_names)
-                    if gt is not None:
-                        write_kitti_file(staging / LABEL_DIR / f"{frame.frame_id}.txt", gt)
+                frames_of_batch = batch_frames(batch)
+                for method, staging in stagings.items():
+                    for frame, det, gt in zip(frames_of_batch, detections[method], ground_truth):
+                        write_result_frame(staging, frame, det, class_names)
+                        if gt is not None:
+                            write_kitti_file(staging / LABEL_DIR / f"{frame.frame_id}.txt", gt)
                 bar.update(task, advance=len(batch))
         data = data_config["data"]
-        atomic_write_text(
-            staging / "meta.json",
-            _meta(
-                method=method,
-                kind=kind,
-                detector=config["model"]["detector"],
-                preset=config["model"]["preset"],
-                class_names=list(class_names),
-                checkpoint=str(checkpoint.resolve()),
-                image_checkpoint=None
-                if image_checkpoint is None
-                else str(Path(image_checkpoint).resolve()),
-                image_preset=None if image_config is None else image_config["model"]["preset"],
-                calibration_noise=None if noise is None else noise.to_dict(),
-                seed=seed,
-                dataset=data["dataset"],
-                data_root=str(data["root"]),
-                split=split,
-                frames=len(frames),
-                camera_frame=GRAVITY_FRAME if tilted else RECTIFIED_FRAME,
-                ground_truth=LABEL_DIR,
-                seconds=round(time.time() - started, 3),
-                versions=package_versions(),
-                config=config,
-            ),
-        )
-        _publish(staging, out_dir)
+        seconds = round(time.time() - started, 3)
+        for method, staging in stagings.items():
+            uses_image = method == "matching" and image_checkpoint is not None
+            atomic_write_text(
+                staging / "meta.json",
+                _meta(
+                    method=method,
+                    kind=kind,
+                    detector=config["model"]["detector"],
+                    preset=config["model"]["preset"],
+                    class_names=list(class_names),
+                    checkpoint=str(checkpoint.resolve()),
+                    image_checkpoint=str(Path(image_checkpoint).resolve()) if uses_image else None,
+                    image_preset=image_config["model"]["preset"] if uses_image else None,
+                    calibration_noise=None if noise is None else noise.to_dict(),
+                    seed=seed,
+                    dataset=data["dataset"],
+                    data_root=str(data["root"]),
+                    split=split,
+                    frames=len(frames),
+                    camera_frame=GRAVITY_FRAME if tilted else RECTIFIED_FRAME,
+                    ground_truth=LABEL_DIR,
+                    seconds=seconds,
+                    pass_shared_with=[m for m in methods if m != method],
+                    versions=package_versions(),
+                    config=config,
+                ),
+            )
+        for method, staging in stagings.items():
+            _publish(staging, folders[method])
     finally:
-        shutil.rmtree(staging, ignore_errors=True)
-    return out_dir
+        for staging in stagings.values():
+            shutil.rmtree(staging, ignore_errors=True)
+    return folders
