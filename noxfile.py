@@ -31,10 +31,9 @@ XDIST = ("-n", "2", "--dist", "worksteal")
 ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 #: The overfit tests CI runs (marked ``learning_gate``), the cheapest honest ones of their kind: each
 #: trains a tiny preset on 8 frames (toy frames hold 49 moderate cars, enough for R40 AP 100) or
-#: 8 rendered images and asserts AP >= 90: PointPillars and PillarNet on toy frames, RT-DETR.
-#: Measured one at a time on 2 shared cores, OMP_NUM_THREADS=1 (the earlier, faster machine):
-#: PointPillars 41 s (SECOND 57 s), PillarNet 112 s (CenterPoint 147 s), RT-DETR 44 s; the
-#: synthetic-frame variants cost more (PointPillars 77 s, PillarNet 451 s).
+#: 8 rendered images and asserts AP >= 90: PointPillars (80 steps) and PillarNet (300 steps, on
+#: toy frames with sparser ground clutter) on toy frames, RT-DETR. On the 2.0 GHz CI cores the
+#: PillarNet gate took 583 s alone with the full clutter and 400 steps, most of the suite's time.
 LEARNING_GATE_MARKER = "learning_gate"
 
 

@@ -5,6 +5,7 @@ project's ``.venv`` (never the system interpreter), it runs every default nox se
 from __future__ import annotations
 
 import ast
+import os
 import shutil
 import subprocess
 import sys
@@ -74,24 +75,38 @@ def test_ci_runs_every_default_session(test_command: str) -> None:
     assert 'f"not slow or {LEARNING_GATE_MARKER}"' in _session_source("tests")
 
 
-def test_learning_gate_names_real_slow_tests() -> None:
+#: a pytest plugin (written next to the test) that prints each collected test marked with the
+#: gate's marker, and whether it is also marked slow: one collection instead of one per expression
+_GATE_LISTER = """
+def pytest_collection_modifyitems(config, items):
+    marker = config.getoption("gate_marker")
+    for item in items:
+        if item.get_closest_marker(marker):
+            slow = "slow" if item.get_closest_marker("slow") else "fast"
+            print("GATE", slow, item.nodeid)
+
+
+def pytest_addoption(parser):
+    parser.addoption("--gate-marker")
+"""
+
+
+def test_learning_gate_names_real_slow_tests(tmp_path) -> None:
     marker = _noxfile_constant("LEARNING_GATE_MARKER")
-    collect = ["--collect-only", "-q", "-p", "no:cacheprovider"]
-    found = {}
-    for expression in (marker, f"slow and {marker}"):
-        done = subprocess.run(
-            [sys.executable, "-m", "pytest", *collect, "-m", expression],
-            capture_output=True,
-            text=True,
-            cwd=ROOT,
-            timeout=300,
-        )
-        assert done.returncode == 0, done.stdout + done.stderr
-        found[expression] = sorted(
-            line for line in done.stdout.splitlines() if line.startswith("tests/")
-        )
-    gate = found[marker]
-    assert gate == found[f"slow and {marker}"]  # every gate test is a slow test
+    (tmp_path / "gate_lister.py").write_text(_GATE_LISTER)
+    done = subprocess.run(
+        [sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider",
+         "-p", "gate_lister", f"--gate-marker={marker}"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(tmp_path), os.environ.get("PYTHONPATH")]))},
+        timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+    listed = [line.split() for line in done.stdout.splitlines() if line.startswith("GATE ")]
+    gate = sorted(nodeid for _, _, nodeid in listed)
+    assert all(kind == "slow" for _, kind, _ in listed), listed  # every gate test is a slow test
     assert len(gate) == 3, gate
     names = " ".join(gate)
     assert "anchor_detector" in names and "centre_detector" in names and "rtdetr" in names

@@ -53,12 +53,19 @@ def _check_frames(seed: int, indices: range, image_scale: float) -> None:
     assert not bad, f"frames (index, labelled, occluder share, material): {bad}"
 
 
-def test_near_field_clear_100_frames_half_resolution():
-    """The issue's bar on a 100-frame set at the ``cod run`` resolution (about 12 s of CPU).
+def test_near_field_clear_30_frames_half_resolution():
+    """The issue's bar on the first 30 frames at the ``cod run`` resolution.
 
-    21 of these frames failed it before the near field was kept clear: frame 15 showed nothing
-    but leaves (0 objects), frame 18 one canopy a few metres away over 41 % of the image.
+    Frames 15 and 18 are among them: before the near field was kept clear, frame 15 showed
+    nothing but leaves (0 objects), frame 18 one canopy a few metres away over 41 % of the image
+    (21 of the first 100 frames failed then; the slow suite checks all 100).
     """
+    _check_frames(0, range(30), image_scale=0.5)
+
+
+@pytest.mark.slow
+def test_near_field_clear_100_frames_half_resolution():
+    """The same bar on a 100-frame set (about a minute of CPU on a 2.0 GHz core)."""
     _check_frames(0, range(100), image_scale=0.5)
 
 

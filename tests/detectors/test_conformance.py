@@ -7,6 +7,8 @@ training and eval mode, an empty point cloud, determinism in eval.
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import torch
 
@@ -88,6 +90,26 @@ def test_train_forward_backward(name: str, toy_batch) -> None:
     grads = [p.grad for p in params if p.grad is not None]
     assert grads and all(torch.isfinite(g).all() for g in grads)
     assert any(g.abs().sum() > 0 for g in grads)
+
+
+@pytest.mark.parametrize("name", DETECTOR_NAMES)
+def test_a_step_that_reads_only_losses_trains_the_same(name: str, toy_batch) -> None:
+    """``Batch.needs_detections=False`` (the engine's training step) may skip decoding in
+    training mode, never change the losses; eval mode decodes whatever the flag says."""
+    model = _spec(name).create("tiny", CLASS_NAMES).train()
+    losses_only = dataclasses.replace(toy_batch, needs_detections=False)
+    torch.manual_seed(0)
+    full = model(toy_batch)
+    torch.manual_seed(0)
+    lean = model(losses_only)
+    assert full.losses.keys() == lean.losses.keys()
+    assert all(torch.equal(full.losses[k], lean.losses[k]) for k in full.losses)
+    _check_detections(lean, len(toy_batch), len(CLASS_NAMES))  # one (maybe empty) per sample
+    model.eval()
+    with torch.no_grad():
+        a, b = model(toy_batch), model(losses_only)
+    for x, y in zip(a.detections, b.detections, strict=True):
+        assert torch.equal(x.boxes, y.boxes) and torch.equal(x.scores, y.scores)
 
 
 @pytest.mark.parametrize("name", DETECTOR_NAMES)

@@ -26,8 +26,10 @@ MODERATE = 1  # index into cod_eval's difficulty tables
 FULL_R40 = 41
 
 
-def toy_car_frames() -> list:
-    return toy_frames(8, seed=1, class_names=("Car",), objects_per_frame=(5, 7))
+def toy_car_frames(ground_points: int = 3000) -> list:
+    return toy_frames(
+        8, seed=1, class_names=("Car",), objects_per_frame=(5, 7), ground_points=ground_points
+    )
 
 
 def synthetic_frames(root) -> list:
@@ -60,9 +62,16 @@ def moderate_cars(frames: list) -> int:
 
 
 def eight_frames(source: str, tmp_path_factory: pytest.TempPathFactory) -> list:
-    """The toy or synthetic frames, checked to hold enough moderate cars for AP 100."""
-    if source == "toy":
-        frames = toy_car_frames()
+    """The toy or synthetic frames, checked to hold enough moderate cars for AP 100.
+
+    ``toy-sparse-ground``: the toy frames with 300 instead of 3000 scattered ground points, for
+    the learning gate's sparse-convolution detector. Each scattered point is a pillar of its
+    own, which a strided sparse convolution grows into nine: with 3000 of them the PillarNet
+    gate took 583 s alone on the 2.0 GHz CI core, with 300 it reaches AP 100 in 300 steps in
+    about a third of that (measured beside another training).
+    """
+    if source.startswith("toy"):
+        frames = toy_car_frames(300 if source == "toy-sparse-ground" else 3000)
     else:
         frames = synthetic_frames(tmp_path_factory.mktemp("synthetic"))
     n = moderate_cars(frames)
@@ -88,39 +97,42 @@ def run_overfit(name: str, frames: list, steps: int) -> float:
 
 
 #: CI's learning gate (``nox -s tests`` runs it with the fast suite): the cheapest honest overfit
-#: test of each kind, one anchor detector and one centre detector
+#: test of each kind, one anchor detector and one centre detector. Its step counts are the
+#: fewest that reached AP 100 (not just the 90 asserted) on these frames here: PointPillars 80
+#: (100 at 80 and at 100 steps), PillarNet 300 (97.3 at 250, 100 at 300)
 _GATE = pytest.mark.learning_gate
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("name", "source"),
+    ("name", "source", "steps"),
     [
-        pytest.param("pointpillars", "toy", marks=_GATE),
-        ("pointpillars", "synthetic"),
-        ("second", "toy"),
-        ("second", "synthetic"),
+        pytest.param("pointpillars", "toy", 80, marks=_GATE),
+        ("pointpillars", "synthetic", 150),
+        ("second", "toy", 150),
+        ("second", "synthetic", 150),
     ],
 )
 def test_anchor_detector_overfits_eight_frames(
-    name: str, source: str, tmp_path_factory: pytest.TempPathFactory
+    name: str, source: str, steps: int, tmp_path_factory: pytest.TempPathFactory
 ) -> None:
     frames = eight_frames(source, tmp_path_factory)
-    assert run_overfit(name, frames, steps=150) >= 90.0
+    assert run_overfit(name, frames, steps=steps) >= 90.0
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("name", "source"),
+    ("name", "source", "steps"),
     [
-        pytest.param("pillarnet", "toy", marks=_GATE),
-        ("pillarnet", "synthetic"),
-        ("centerpoint", "toy"),
-        ("centerpoint", "synthetic"),
+        pytest.param("pillarnet", "toy-sparse-ground", 300, marks=_GATE),
+        ("pillarnet", "toy", 400),
+        ("pillarnet", "synthetic", 400),
+        ("centerpoint", "toy", 400),
+        ("centerpoint", "synthetic", 400),
     ],
 )
 def test_centre_detector_overfits_eight_frames(
-    name: str, source: str, tmp_path_factory: pytest.TempPathFactory
+    name: str, source: str, steps: int, tmp_path_factory: pytest.TempPathFactory
 ) -> None:
     frames = eight_frames(source, tmp_path_factory)
-    assert run_overfit(name, frames, steps=400) >= 90.0
+    assert run_overfit(name, frames, steps=steps) >= 90.0

@@ -63,8 +63,15 @@ def toy_frames(
     with_images: bool = False,
     x_range: tuple[float, float] = (6.0, 30.0),
     y_range: tuple[float, float] = (-10.0, 10.0),
+    ground_points: int = 3000,
 ) -> list[Frame]:
-    """``n`` toy frames (deterministic in ``seed``); object classes drawn from ``class_names``."""
+    """``n`` toy frames (deterministic in ``seed``); object classes drawn from ``class_names``.
+
+    ``ground_points`` scattered uniformly over the ground plane (x 0-40 m, y +-20 m) are the
+    clutter around the objects (150 surface points each). Scattered points are the most costly
+    input of a sparse convolution (each is a pillar of its own, and a strided convolution grows
+    each into nine), so a test that trains many steps can ask for fewer.
+    """
     rng = np.random.default_rng(seed)
     calib = kitti_like_calibration()
     frames = []
@@ -82,7 +89,11 @@ def toy_frames(
             names.append(name)
         box_array = np.array(boxes, dtype=np.float64).reshape(-1, 7)
         ground = np.stack(
-            [rng.uniform(0, 40, 3000), rng.uniform(-20, 20, 3000), np.full(3000, -SENSOR_HEIGHT)],
+            [
+                rng.uniform(0, 40, ground_points),
+                rng.uniform(-20, 20, ground_points),
+                np.full(ground_points, -SENSOR_HEIGHT),
+            ],
             axis=1,
         )
         parts = [ground] + [_surface_points(b, rng, 150) for b in box_array]

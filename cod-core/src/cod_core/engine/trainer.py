@@ -262,6 +262,7 @@ class _Run:
     # ------------------------------------------------------------------ one step
     def train_step(self, batch: Any) -> tuple[float, dict[str, float]]:
         batch = batch.to(self.context.device)
+        batch.needs_detections = False  # a step reads the losses only (models may skip decoding)
         autocast = torch.autocast("cuda", dtype=self.amp_dtype) if self.amp else nullcontext()
         with autocast:
             total, parts = self.forward(batch)

@@ -69,5 +69,10 @@ class ImageDetector(nn.Module):
         targets = rtdetr_targets(batch) if supervised else None
         outputs = self.model(batch.images, targets)
         losses = self.criterion(outputs, targets) if supervised else {}
+        if self.training and not batch.needs_detections:
+            device = batch.images.device
+            return ImageDetectorOutput(
+                losses=losses, detections=[Detections2D.empty(device) for _ in range(len(batch))]
+            )
         detections = detections_to_original_pixels(batch, self.postprocessor(outputs))
         return ImageDetectorOutput(losses=losses, detections=detections)

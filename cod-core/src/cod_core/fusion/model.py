@@ -8,7 +8,7 @@ RT-DETR and the 3D detector stay unaware of each other.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from torch import Tensor, nn
@@ -114,7 +114,10 @@ class ConsistencyDetector(nn.Module):
         return self.image_head.input_size
 
     def forward(self, batch: Batch) -> ConsistencyOutput:
-        lidar = self.detector3d(batch)
+        # the LiDAR detections are the queries: always decoded, whatever the caller reads
+        lidar = self.detector3d(
+            batch if batch.needs_detections else replace(batch, needs_detections=True)
+        )
         detections3d = list(lidar.detections)
         if batch.images is None:
             return ConsistencyOutput(
@@ -147,11 +150,15 @@ class ConsistencyDetector(nn.Module):
             image = image_losses(
                 self.criterion, outputs, targets, queries, topk_matching=self.fusion.topk_matching
             )
+        if self.training and not batch.needs_detections:  # a training step reads the losses only
+            detections = [empty_consistent(batch.device) for _ in range(len(batch))]
+        else:
+            detections = consistent_detections(
+                batch, queries, outputs, self.postprocessor, self.fusion
+            )
         return ConsistencyOutput(
             losses=joint_losses(lidar.losses, image, alpha=self.fusion.alpha),
-            detections=consistent_detections(
-                batch, queries, outputs, self.postprocessor, self.fusion
-            ),
+            detections=detections,
             detections3d=detections3d,
             queries=queries,
             image=outputs,

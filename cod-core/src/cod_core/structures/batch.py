@@ -31,6 +31,10 @@ class Batch:
             original pixels), or None for a sample whose frame is unlabelled; the whole field is
             None when no sample is labelled. A loss must not be computed over part of a batch
             without saying so: models read targets through :meth:`complete_targets`.
+        needs_detections: False when the caller reads only the losses (a training step of the
+            engine); a model in training mode may then skip decoding and return empty
+            detections. A model in eval mode always decodes, and one that needs another's
+            detections (the fusion's LiDAR queries) asks for them whatever this says.
     """
 
     frame_ids: list[str]
@@ -42,6 +46,7 @@ class Batch:
     calib: list[Calibration | None]
     calib_used: list[Calibration | None]
     targets: list[Annotations | None] | None
+    needs_detections: bool = True
 
     def __len__(self) -> int:
         return len(self.frame_ids)

@@ -69,9 +69,12 @@ def anchor_detector_output(
     bev: torch.Tensor,
     targets: Sequence[Any] | None,
     has_points: Sequence[bool] | None = None,
+    *,
+    decode: bool = True,
 ) -> Detector3DOutput:
     """Run ``head`` on BEV features ``(B, C, H, W)``: losses when ``targets`` are given (train
-    and eval mode), detections always; a sample with ``has_points[i]`` False gets none."""
+    and eval mode), detections when ``decode`` (empty ones otherwise); a sample with
+    ``has_points[i]`` False gets none."""
     preds = head(bev)
     losses: dict[str, torch.Tensor] = {}
     device = bev.device
@@ -80,6 +83,10 @@ def anchor_detector_output(
             preds,
             [torch.as_tensor(t.boxes3d).to(device) for t in targets],
             [torch.as_tensor(t.labels).to(device) for t in targets],
+        )
+    if not decode:
+        return Detector3DOutput(
+            losses=losses, detections=[Detections3D.empty(device=device) for _ in range(len(bev))]
         )
     detections = head.predict(preds)
     if has_points is not None:
@@ -147,4 +154,5 @@ class AnchorDetector3D(nn.Module, abc.ABC):
         )
         bev = self.bev_features(voxels, coords, num_points, len(points))
         targets = batch.complete_targets(self.model_name)  # raises when only some are labelled
-        return anchor_detector_output(self.head, bev, targets)
+        decode = batch.needs_detections or not self.training
+        return anchor_detector_output(self.head, bev, targets, decode=decode)

@@ -41,7 +41,8 @@ class CenterDetector3D(nn.Module, abc.ABC):
         points = [self._check_points(p, i).to(device) for i, p in enumerate(batch.points)]
         features, occupied = self.bev_features(points)
         targets = batch.complete_targets(self.model_name)  # raises when only some are labelled
-        return center_detector_output(self.head, features, targets, occupied)
+        decode = batch.needs_detections or not self.training
+        return center_detector_output(self.head, features, targets, occupied, decode=decode)
 
     def _check_points(self, points: torch.Tensor, index: int) -> torch.Tensor:
         if not isinstance(points, torch.Tensor) or points.dim() != 2 or points.shape[1] != 4:

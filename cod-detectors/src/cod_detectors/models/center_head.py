@@ -257,8 +257,11 @@ def center_detector_output(
     features: torch.Tensor,
     targets: Sequence[Annotations] | None,
     has_points: Sequence[bool],
+    *,
+    decode: bool = True,
 ) -> Detector3DOutput:
-    """Run ``head`` on BEV ``features``: losses when ``targets`` are given, detections always.
+    """Run ``head`` on BEV ``features``: losses when ``targets`` are given, detections when
+    ``decode`` (empty ones otherwise).
 
     Losses are computed whenever the batch carries targets, in training and in eval mode (a
     validation loss); objects labelled -1 (ignore) are not targets. A sample without any point
@@ -271,6 +274,9 @@ def center_detector_output(
         boxes = [torch.as_tensor(t.boxes3d, dtype=torch.float32, device=device) for t in targets]
         labels = [torch.as_tensor(t.labels, dtype=torch.int64, device=device) for t in targets]
         losses = head.loss(preds, head.targets(boxes, labels))
+    if not decode:
+        empty = [Detections3D.empty(device=features.device) for _ in range(len(features))]
+        return Detector3DOutput(losses=losses, detections=empty)
     detections = [
         det if present else Detections3D.empty(device=features.device)
         for det, present in zip(head.decode(preds), has_points)

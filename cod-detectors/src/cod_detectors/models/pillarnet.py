@@ -200,9 +200,10 @@ class PillarNet(CenterDetector3D):
         points = [self._check_points(p, i).to(device) for i, p in enumerate(batch.points)]
         features, occupied = self.bev_features(points)
         targets = batch.complete_targets(self.model_name)  # raises when only some are labelled
+        decode = batch.needs_detections or not self.training
         if self.dense_head == "anchor":
-            return anchor_detector_output(self.head, features, targets, occupied)
-        return center_detector_output(self.head, features, targets, occupied)
+            return anchor_detector_output(self.head, features, targets, occupied, decode=decode)
+        return center_detector_output(self.head, features, targets, occupied, decode=decode)
 
     def bev_features(self, points: Sequence[torch.Tensor]) -> tuple[torch.Tensor, list[bool]]:
         """B clouds ``(N_i, 4)`` → BEV features ``(B, C, H / 8, W / 8)`` and, per sample,
