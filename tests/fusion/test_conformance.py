@@ -76,26 +76,9 @@ def test_image_detector_on_a_batch() -> None:
     assert (out.detections[0].boxes[:, 2] <= 1241).all()
 
 
-@pytest.mark.parametrize("name", DETECTORS)
-def test_a_step_that_reads_only_losses_keeps_the_lidar_queries(name: str) -> None:
-    """With ``needs_detections=False`` (a training step) the fusion skips its own final
-    detections but still decodes the 3D detections it builds queries from: same losses."""
-    model = build_consistency_detector(detector=name, preset="tiny", class_names=CLASSES).train()
-    frames = toy_frames(2, seed=11, with_images=True, class_names=CLASSES)
-    batch = collate(frames, model.input_size)
-    torch.manual_seed(0)
-    full = model(batch)
-    torch.manual_seed(0)
-    lean = model(dataclasses.replace(batch, needs_detections=False))
-    assert full.losses.keys() == lean.losses.keys()
-    assert all(torch.equal(full.losses[k], lean.losses[k]) for k in full.losses)
-    for x, y in zip(full.detections3d, lean.detections3d, strict=True):
-        assert torch.equal(x.boxes, y.boxes) and torch.equal(x.scores, y.scores)
-    assert len(lean.detections) == len(frames)
-
-
-def test_the_image_detector_trains_the_same_without_decoding() -> None:
-    model = build_image_detector(preset="tiny", class_names=CLASSES).train()
+def _full_and_lean(model: torch.nn.Module) -> tuple:
+    """``model`` (in training mode) on two toy frames read in full and with
+    ``needs_detections=False``, each forward from the same seed; asserts equal losses."""
     frames = toy_frames(2, seed=11, with_images=True, class_names=CLASSES)
     batch = collate(frames, model.input_size)
     torch.manual_seed(0)
@@ -104,4 +87,21 @@ def test_the_image_detector_trains_the_same_without_decoding() -> None:
     lean = model(dataclasses.replace(batch, needs_detections=False))
     assert full.losses.keys() == lean.losses.keys() and full.losses
     assert all(torch.equal(full.losses[k], lean.losses[k]) for k in full.losses)
-    assert len(lean.detections) == len(frames) and all(len(d) == 0 for d in lean.detections)
+    assert len(lean.detections) == len(frames)
+    return full, lean
+
+
+@pytest.mark.parametrize("name", DETECTORS)
+def test_a_step_that_reads_only_losses_keeps_the_lidar_queries(name: str) -> None:
+    """With ``needs_detections=False`` (a training step) the fusion skips its own final
+    detections but still decodes the 3D detections it builds queries from: same losses."""
+    model = build_consistency_detector(detector=name, preset="tiny", class_names=CLASSES).train()
+    full, lean = _full_and_lean(model)
+    for x, y in zip(full.detections3d, lean.detections3d, strict=True):
+        assert torch.equal(x.boxes, y.boxes) and torch.equal(x.scores, y.scores)
+
+
+def test_the_image_detector_trains_the_same_without_decoding() -> None:
+    model = build_image_detector(preset="tiny", class_names=CLASSES).train()
+    _, lean = _full_and_lean(model)
+    assert all(len(d) == 0 for d in lean.detections)
