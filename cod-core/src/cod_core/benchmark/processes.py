@@ -4,16 +4,24 @@ Each job is a module-level function called in a fresh interpreter; its exception
 one-line message in ``<workdir>/<job>.error`` and a :class:`JobFailedError` in the parent. On Ctrl-C
 (or a failed job) the parent stops every child it started, by its own process handles: SIGTERM,
 which a training answers by saving its checkpoint after the current step, then SIGKILL after a
-grace period; only artefacts written atomically stay behind.
+grace period; only artefacts written atomically stay behind. A SIGTERM to the parent (``kill``,
+a batch system's time limit) counts as Ctrl-C. On Linux a child also gets SIGTERM when the parent
+dies without cleaning up (SIGKILL), so no orphaned training keeps a core busy.
 """
 
 from __future__ import annotations
 
+import ctypes
 import importlib
 import multiprocessing
+import os
+import signal
+import sys
+import threading
 import time
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,7 +43,45 @@ class Job:
     kwargs: dict[str, Any] = field(default_factory=dict)
 
 
-def _child(function: str, kwargs: dict[str, Any], error_file: str, threads: int) -> None:
+#: ``prctl`` option: the signal a process gets when its parent thread exits (linux/prctl.h)
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Linux: ask for SIGTERM when the parent dies (also by SIGKILL); elsewhere nothing."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent_pid:  # the parent died before the request was made
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+@contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """While jobs run, SIGTERM to the parent raises KeyboardInterrupt (so the children are
+    stopped and their checkpoints saved, as on Ctrl-C); the previous handler comes back after."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(_signum: int, _frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _child(
+    function: str, kwargs: dict[str, Any], error_file: str, threads: int, parent_pid: int
+) -> None:
+    _die_with_parent(parent_pid)
     from cod_core.engine.threads import set_thread_pools
 
     set_thread_pools(threads)
@@ -72,48 +118,49 @@ def run_jobs(
     pending = list(jobs)
     running: dict[str, tuple[Job, Any]] = {}
     state = {job.name: "waiting" for job in jobs}
-    try:
-        while pending or running:
-            while pending and len(running) < max(1, parallel):
-                job = pending.pop(0)
-                error_file = workdir / f"{job.name}.error"
-                error_file.unlink(missing_ok=True)
-                process = context.Process(
-                    target=_child,
-                    args=(job.function, job.kwargs, str(error_file), threads),
-                    name=f"cod-{job.name}",
-                )
-                process.start()
-                running[job.name] = (job, process)
-                state[job.name] = "running"
-            for name, (job, process) in list(running.items()):
-                if process.exitcode is None:
-                    continue
-                del running[name]
-                if process.exitcode != 0:
-                    error_file = workdir / f"{name}.error"
-                    detail = (
-                        error_file.read_text(encoding="utf-8").splitlines()[0]
-                        if error_file.is_file()
-                        else f"exited with status {process.exitcode}"
+    with _sigterm_as_interrupt():
+        try:
+            while pending or running:
+                while pending and len(running) < max(1, parallel):
+                    job = pending.pop(0)
+                    error_file = workdir / f"{job.name}.error"
+                    error_file.unlink(missing_ok=True)
+                    process = context.Process(
+                        target=_child,
+                        args=(job.function, job.kwargs, str(error_file), threads, os.getpid()),
+                        name=f"cod-{job.name}",
                     )
-                    if process.exitcode == 130:
-                        raise KeyboardInterrupt
-                    raise JobFailedError(f"{name}: {detail} (details: {error_file})")
-                state[name] = "done"
-                if on_done is not None:
-                    on_done(job)
-            if on_poll is not None:
-                on_poll(dict(state))
-            if running:
-                time.sleep(poll_seconds)
-    finally:
-        # SIGTERM: the engine's training stops after its current step and saves its checkpoint
-        for _job, process in running.values():
-            if process.exitcode is None:
-                process.terminate()
-        for _job, process in running.values():
-            process.join(timeout=STOP_GRACE_SECONDS)
-            if process.exitcode is None:
-                process.kill()
-                process.join()
+                    process.start()
+                    running[job.name] = (job, process)
+                    state[job.name] = "running"
+                for name, (job, process) in list(running.items()):
+                    if process.exitcode is None:
+                        continue
+                    del running[name]
+                    if process.exitcode != 0:
+                        error_file = workdir / f"{name}.error"
+                        detail = (
+                            error_file.read_text(encoding="utf-8").splitlines()[0]
+                            if error_file.is_file()
+                            else f"exited with status {process.exitcode}"
+                        )
+                        if process.exitcode == 130:
+                            raise KeyboardInterrupt
+                        raise JobFailedError(f"{name}: {detail} (details: {error_file})")
+                    state[name] = "done"
+                    if on_done is not None:
+                        on_done(job)
+                if on_poll is not None:
+                    on_poll(dict(state))
+                if running:
+                    time.sleep(poll_seconds)
+        finally:
+            # SIGTERM: the engine's training stops after its current step and saves its checkpoint
+            for _job, process in running.values():
+                if process.exitcode is None:
+                    process.terminate()
+            for _job, process in running.values():
+                process.join(timeout=STOP_GRACE_SECONDS)
+                if process.exitcode is None:
+                    process.kill()
+                    process.join()
