@@ -82,8 +82,13 @@ def report_markdown(
     data: Mapping[str, Any],
     versions: Mapping[str, str],
     artefacts: Mapping[str, Any],
+    trained_in: Mapping[str, str] | None = None,
+    pooled_with: Sequence[str] = (),
 ) -> str:
+    """``trained_in``: trainings this run took from another run's folder (the same engine
+    config); ``pooled_with``: the detectors whose trainings ran as one pool with this run's."""
     s = plan.settings
+    trained_in = trained_in or {}
     out = [
         f"# cod run — {s.detector} on {s.dataset} ({'synthetic' if s.data_root is None else s.data_root})",
         "",
@@ -111,9 +116,11 @@ def report_markdown(
     ]
     for t in plan.trainings:
         wall = training_timings.get(t.name)
+        shown = _seconds(wall) if wall is not None else "-"
+        if t.name in trained_in:
+            shown += f" (trained once, in `{trained_in[t.name]}`)"
         out.append(
-            f"| `{t.name}` | {t.description} | {t.calibration_noise} | {t.steps} | "
-            f"{_seconds(wall) if wall is not None else '-'} |"
+            f"| `{t.name}` | {t.description} | {t.calibration_noise} | {t.steps} | {shown} |"
         )
     out += ["", "Calibration noise (standard deviation per axis, seeded per frame):", ""]
     for name, std in noise_definitions().items():
@@ -123,6 +130,9 @@ def report_markdown(
         )
     out += ["", "## Timings per stage", "", "| stage | wall time |", "|---|---:|"]
     out += [f"| {name} | {_seconds(sec)} |" for name, sec in timings.items()]
+    if len(pooled_with) > 1:
+        out += ["", f"The train stage trained the models of {', '.join(pooled_with)} as one pool on "
+                "the same slots; its time is the whole pool's."]  # fmt: skip
     out += ["", "## Package versions", ""]
     out += [f"- {name} {ver}" for name, ver in versions.items()]
     out += ["", "## Files", ""]
@@ -149,6 +159,8 @@ def write_reports(
     training_timings: Mapping[str, float],
     data: Mapping[str, Any],
     artefacts: Mapping[str, Any],
+    trained_in: Mapping[str, str] | None = None,
+    pooled_with: Sequence[str] = (),
 ) -> tuple[Path, Path]:
     """Write ``report.md`` and ``report.json`` into ``run_root`` (atomically); returns both paths."""
     versions = package_versions()
@@ -161,6 +173,8 @@ def write_reports(
         data=data,
         versions=versions,
         artefacts=artefacts,
+        trained_in=trained_in,
+        pooled_with=pooled_with,
     )
     payload = {
         "benchmark": not plan.settings.quick,
@@ -171,6 +185,8 @@ def write_reports(
         "versions": versions,
         "timings_s": dict(timings),
         "training_timings_s": dict(training_timings),
+        "trained_in": dict(trained_in or {}),
+        "train_pooled_with": list(pooled_with),
         "claims": [v.to_dict() for v in verdicts],
         "tables": {t.key: t.to_dict() for t in tables},
         "scores": dict(scores),

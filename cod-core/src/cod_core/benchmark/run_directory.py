@@ -81,13 +81,23 @@ class RunDirectory:
             return None
         return marker if isinstance(marker, dict) else None
 
-    def mark_done(self, stage: str, *, seconds: float, outputs: dict[str, Any]) -> dict[str, Any]:
-        """Write the stage's marker (call after every artefact of the stage is on disk)."""
+    def mark_done(
+        self,
+        stage: str,
+        *,
+        seconds: float,
+        outputs: dict[str, Any],
+        pooled_with: list[str] | None = None,
+    ) -> dict[str, Any]:
+        """Write the stage's marker (call after every artefact of the stage is on disk);
+        ``pooled_with``: the runs whose stage ran as one pool with this one (``seconds`` is the
+        pool's)."""
         marker = {
             "stage": stage,
             "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "seconds": round(float(seconds), 3),
             "outputs": outputs,
+            **({"pooled_with": list(pooled_with)} if pooled_with else {}),
         }
         atomic_write_json(self.marker_path(stage), marker)
         return marker

@@ -103,11 +103,15 @@ class BenchmarkRun:
         self.console.print(f"{name}: finished in {seconds:.1f} s")
         return outputs
 
-    def run(self) -> dict[str, Any]:
-        """Every stage in order; returns the report stage's outputs (paths)."""
+    def prepare(self) -> dict[str, Any]:
+        """The run folder, its recorded settings and the data stage; returns the data outputs."""
         self.root.mkdir(parents=True, exist_ok=True)
         self.check_settings()
-        data = self._stage("data", self.stage_data)
+        return self._stage("data", self.stage_data)
+
+    def run(self) -> dict[str, Any]:
+        """Every stage in order; returns the report stage's outputs (paths)."""
+        data = self.prepare()
         self._stage("train", lambda: self.stage_train(data))
         self._stage("predict", lambda: self.stage_predict(data))
         self._stage("evaluate", lambda: self.stage_evaluate(data))
@@ -171,38 +175,58 @@ class BenchmarkRun:
         """The engine config of one training."""
         return configs.training_config(plan=self.plan, training=training, data=data)
 
+    def unfinished_trainings(self) -> list[Training]:
+        return [t for t in self.plan.trainings if not self.dir.is_done(f"train.{t.name}")]
+
+    def training_job(
+        self, training: Training, data: dict[str, Any], *, name: str | None = None
+    ) -> tuple[Job, tuple[Path, int]]:
+        """One unfinished training as a child-process job (named ``name``, default the
+        training's), and what its progress bar follows: (its ``log.jsonl``, its steps)."""
+        marker = f"train.{training.name}"
+        out_dir = self.training_dir(training.name)
+        self.training_config(training, data)  # a bad config fails here, in one line
+        unfinished = (out_dir / "checkpoints" / "last.pt").is_file()
+        if unfinished and not self.resume:
+            self.console.print(
+                f"[yellow]{training.name}: an unfinished training is in {out_dir}; starting it "
+                "again (pass --resume to continue it)[/yellow]"
+            )
+        elif unfinished:
+            self.console.print(f"{training.name}: continuing the interrupted training")
+        job = Job(
+            name=name or training.name,
+            function="cod_core.benchmark.jobs:train_job",
+            kwargs={
+                "base": configs.config_base(self.plan),
+                "overrides": configs.training_overrides(
+                    plan=self.plan, training=training, data=data
+                ),
+                "out_dir": str(out_dir),
+                "resume": self.resume and unfinished,
+                "done_file": str(self.dir.marker_path(marker)),
+            },
+        )
+        return job, (out_dir / "log.jsonl", training.steps)
+
+    def train_outputs(self) -> dict[str, Any]:
+        """Each training's checkpoint, seconds and steps (from its marker)."""
+        outputs = {}
+        for training in self.plan.trainings:
+            marker = self.dir.read_marker(f"train.{training.name}") or {}
+            outputs[training.name] = {
+                "checkpoint": marker.get("last_checkpoint"),
+                "seconds": marker.get("seconds"),
+                "steps": marker.get("steps"),
+                **({"trained_in": marker["trained_in"]} if "trained_in" in marker else {}),
+            }
+        return outputs
+
     def stage_train(self, data: dict[str, Any]) -> dict[str, Any]:
         jobs, progress_logs = [], {}
-        for training in self.plan.trainings:
-            marker = f"train.{training.name}"
-            if self.dir.is_done(marker):
-                continue
-            out_dir = self.training_dir(training.name)
-            self.training_config(training, data)  # a bad config fails here, in one line
-            unfinished = (out_dir / "checkpoints" / "last.pt").is_file()
-            if unfinished and not self.resume:
-                self.console.print(
-                    f"[yellow]{training.name}: an unfinished training is in {out_dir}; starting it "
-                    "again (pass --resume to continue it)[/yellow]"
-                )
-            elif unfinished:
-                self.console.print(f"{training.name}: continuing the interrupted training")
-            jobs.append(
-                Job(
-                    name=training.name,
-                    function="cod_core.benchmark.jobs:train_job",
-                    kwargs={
-                        "base": configs.config_base(self.plan),
-                        "overrides": configs.training_overrides(
-                            plan=self.plan, training=training, data=data
-                        ),
-                        "out_dir": str(out_dir),
-                        "resume": self.resume and unfinished,
-                        "done_file": str(self.dir.marker_path(marker)),
-                    },
-                )
-            )
-            progress_logs[training.name] = (out_dir / "log.jsonl", training.steps)
+        for training in self.unfinished_trainings():
+            job, progress_logs[training.name] = self.training_job(training, data)
+            jobs.append(job)
         if jobs:
             with JobProgress(progress_logs) as progress:
                 run_jobs(
@@ -211,15 +235,7 @@ class BenchmarkRun:
                     parallel=parallel_slots(self.plan),
                     on_poll=progress.update,
                 )
-        outputs = {}
-        for training in self.plan.trainings:
-            marker = self.dir.read_marker(f"train.{training.name}") or {}
-            outputs[training.name] = {
-                "checkpoint": marker.get("last_checkpoint"),
-                "seconds": marker.get("seconds"),
-                "steps": marker.get("steps"),
-            }
-        return outputs
+        return self.train_outputs()
 
     # ------------------------------------------------------------------ predict
     def checkpoint(self, name: str) -> Path:
@@ -391,10 +407,10 @@ class BenchmarkRun:
             "checkpoints": str(self.root / "train"),
         }
         timings = self.dir.stage_seconds()
-        training_timings = {
-            t.name: (self.dir.read_marker(f"train.{t.name}") or {}).get("seconds")
-            for t in self.plan.trainings
+        training_markers = {
+            t.name: self.dir.read_marker(f"train.{t.name}") or {} for t in self.plan.trainings
         }
+        training_timings = {name: m.get("seconds") for name, m in training_markers.items()}
         md, js = write_reports(
             self.root,
             plan=self.plan,
@@ -405,6 +421,10 @@ class BenchmarkRun:
             training_timings={k: v for k, v in training_timings.items() if v is not None},
             data=data,
             artefacts=artefacts,
+            trained_in={
+                n: m["trained_in"] for n, m in training_markers.items() if "trained_in" in m
+            },
+            pooled_with=(self.dir.read_marker("train") or {}).get("pooled_with", []),
         )
         return {"report_md": str(md), "report_json": str(js), **artefacts}
 

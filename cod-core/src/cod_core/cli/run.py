@@ -37,24 +37,29 @@ def _print_paths(outputs: dict, console) -> None:
         console.print(f"gallery: {Path(gallery[0]).parent} ({len(gallery)} frames)")
 
 
-def _run_one(settings, out: Path, resume: bool, console):
-    from cod_core.benchmark.claims import Verdict
+def _make_run(settings, out: Path, resume: bool):
     from cod_core.benchmark.plan import detector_is_trainable, make_plan
-    from cod_core.benchmark.report import print_results
     from cod_core.benchmark.stages import BenchmarkRun
-    from cod_core.benchmark.tables import TableData
 
     plan = make_plan(
         settings, detector_trainable=detector_is_trainable(settings.detector, settings.preset)
     )
-    run = BenchmarkRun(plan=plan, root=out, resume=resume)
+    return BenchmarkRun(plan=plan, root=out, resume=resume)
+
+
+def _finish_run(run, console):
+    """The run's remaining stages, then its tables and verdicts (from report.json, so a second
+    call over a finished run shows the same tables)."""
+    from cod_core.benchmark.claims import Verdict
+    from cod_core.benchmark.report import print_results
+    from cod_core.benchmark.tables import TableData
+
     outputs = run.run()
-    # printed from report.json, so a second call over a finished run shows the same tables
     report = json.loads(Path(outputs["report_json"]).read_text(encoding="utf-8"))
     tables = [TableData.from_dict(key, t) for key, t in report["tables"].items()]
     verdicts = [Verdict.from_dict(c) for c in report["claims"]]
-    print_results(console, plan, tables, verdicts)
-    return run, outputs
+    print_results(console, run.plan, tables, verdicts)
+    return outputs
 
 
 @click.command("run")
@@ -153,6 +158,7 @@ def run(
     )
     per_detector = {}
     try:
+        runs = []
         for name in detectors:
             settings = RunSettings(
                 detector=name,
@@ -168,8 +174,14 @@ def run(
                 data_seed=data_seed,
             )
             run_out = base_out / name if detector == "all" else base_out
-            run_dir, outputs = _run_one(settings, run_out, resume, console)
-            per_detector[name] = (run_dir, outputs)
+            runs.append(_make_run(settings, run_out, resume))
+        if len(runs) > 1:
+            from cod_core.benchmark.side_by_side import train_side_by_side
+
+            # every distinct training once (the RT-DETR is the same for all), on both slots
+            train_side_by_side(runs)
+        for name, one in zip(detectors, runs):
+            per_detector[name] = (one, _finish_run(one, console))
         if detector == "all":
             from cod_core.benchmark.combined import write_combined_report
 

@@ -1,0 +1,108 @@
+"""The train stages of several runs (``cod run --detector all``) as one pool of jobs.
+
+Run one after the other, four detectors' runs would each train the same separate RT-DETR (its
+engine config does not depend on the 3D detector), and each run's second slot would idle once
+its short trainings are done. Pooled, every distinct training runs once, longest first, on the
+two slots; a run whose training another run already has takes a copy of that checkpoint (its
+folder stays complete on its own) and its report says where it was trained.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from cod_core.benchmark.plan import Training
+from cod_core.benchmark.processes import Job, run_jobs
+from cod_core.benchmark.progress import JobProgress
+from cod_core.benchmark.run_directory import atomic_write_json
+from cod_core.benchmark.stages import BenchmarkRun, parallel_slots
+
+#: the order the pool starts jobs in: the longest kinds first (a COD step runs both branches)
+_KIND_ORDER = {"cod": 0, "lidar": 1, "image": 2}
+
+
+def training_key(run: BenchmarkRun, training: Training, data: dict[str, Any]) -> str:
+    """What makes two trainings the same: the resolved engine config, without the 3D detector
+    where the model has none (a bare RT-DETR ignores ``model.detector``)."""
+    config = run.training_config(training, data)
+    if config["model"]["kind"] == "image":
+        config["model"]["detector"] = None
+    return json.dumps(config, sort_keys=True, default=str)
+
+
+def adopt_training(run: BenchmarkRun, training: Training, source: BenchmarkRun) -> None:
+    """Give ``run`` a copy of ``source``'s finished ``training`` (the same engine config)."""
+    marker = source.dir.read_marker(f"train.{training.name}")
+    source_checkpoint = source.checkpoint(training.name)
+    if marker is None or not source_checkpoint.is_file():
+        raise RuntimeError(f"{training.name} of {source.root} did not finish; nothing to adopt")
+    target = run.checkpoint(training.name)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    partial = target.with_name(target.name + ".partial")
+    shutil.copyfile(source_checkpoint, partial)
+    os.replace(partial, target)
+    trained_in = str(source.training_dir(training.name))
+    atomic_write_json(
+        run.dir.marker_path(f"train.{training.name}"),
+        {
+            **marker,
+            "last_checkpoint": str(target),
+            "best_checkpoint": None,
+            "trained_in": trained_in,
+        },
+    )
+
+
+def train_side_by_side(runs: Sequence[BenchmarkRun]) -> None:
+    """Prepare every run (folder, settings, data) and finish the train stage of each as one pool.
+
+    A run whose train stage finished before is left as it is (and lends its trainings to the
+    others); an interrupted pool continues where it stopped, as a single run's stage does.
+    """
+    data = {run.root: run.prepare() for run in runs}
+    todo = [run for run in runs if not run.dir.is_done("train")]
+    if not todo:
+        return
+    first: dict[str, tuple[BenchmarkRun, Training]] = {}
+    jobs: list[tuple[int, Job]] = []
+    logs: dict[str, tuple[Path, int]] = {}
+    adoptions: list[tuple[BenchmarkRun, Training, BenchmarkRun]] = []
+    for run in runs:
+        for training in run.plan.trainings:
+            source, _ = first.setdefault(
+                training_key(run, training, data[run.root]), (run, training)
+            )
+            if run not in todo or run.dir.is_done(f"train.{training.name}"):
+                continue
+            if source is not run:
+                adoptions.append((run, training, source))
+                continue
+            name = f"{run.plan.settings.detector}.{training.name}"
+            job, logs[name] = run.training_job(training, data[run.root], name=name)
+            jobs.append((_KIND_ORDER.get(training.kind, 0), job))
+    start = time.perf_counter()
+    if jobs:
+        ordered = [job for _, job in sorted(jobs, key=lambda item: item[0])]  # stable
+        with JobProgress({job.name: logs[job.name] for job in ordered}) as progress:
+            run_jobs(
+                ordered,
+                workdir=todo[0].root.parent / ".train-pool",
+                parallel=parallel_slots(todo[0].plan),
+                on_poll=progress.update,
+            )
+    for run, training, source in adoptions:
+        adopt_training(run, training, source)
+    seconds = time.perf_counter() - start
+    pooled = [run.plan.settings.detector for run in todo]
+    for run in todo:
+        run.dir.mark_done("train", seconds=seconds, outputs=run.train_outputs(), pooled_with=pooled)
+        run.console.print(f"train: finished in {seconds:.1f} s (one pool: {', '.join(pooled)})")
+
+
+__all__ = ["adopt_training", "train_side_by_side", "training_key"]

@@ -1,0 +1,84 @@
+"""``cod run --detector all``: one pool of trainings over the detectors, the separate RT-DETR
+trained once and copied into every run, and the combined CP table (paper Table V)."""
+
+from __future__ import annotations
+
+import json
+
+import torch
+
+from cod_core.benchmark import plan as plan_module
+from cod_core.benchmark.plan import RunSettings, make_plan
+from cod_core.benchmark.side_by_side import training_key
+from cod_core.benchmark.stages import BenchmarkRun
+
+DETECTORS = ("pointpillars", "pillarnet")  # two of the four keep the test short
+
+
+def _marker(run_dir, name):
+    return json.loads((run_dir / "stages" / f"{name}.json").read_text())
+
+
+def test_all_pools_trainings_and_trains_the_image_detector_once(micro_run, tmp_path, monkeypatch):
+    monkeypatch.setattr(plan_module, "BUILTIN_DETECTORS", DETECTORS)
+    out = tmp_path / "all"
+    result = micro_run("--detector", "all", "--out", str(out))
+    assert result.exit_code == 0, result.output
+
+    first, second = (out / d for d in DETECTORS)
+    assert "trained_in" not in _marker(first, "train.image")
+    adopted = _marker(second, "train.image")
+    assert adopted["trained_in"] == str(first / "train" / "image")
+    copy = second / "train" / "image" / "checkpoints" / "last.pt"
+    assert adopted["last_checkpoint"] == str(copy)
+    assert copy.read_bytes() == (first / "train" / "image" / "checkpoints" / "last.pt").read_bytes()
+    assert not (second / "train" / "image" / "log.jsonl").exists()  # never trained there
+    for d in (first, second):
+        assert _marker(d, "train")["pooled_with"] == list(DETECTORS)
+        for name in ("cod", "lidar"):  # each detector's own models trained in its own folder
+            assert (d / "train" / name / "log.jsonl").is_file()
+        assert (d / "report.json").is_file()
+    report = (second / "report.md").read_text()
+    assert f"(trained once, in `{first / 'train' / 'image'}`)" in report
+    assert "as one pool" in report
+
+    combined = json.loads((out / "report.json").read_text())
+    assert set(combined["detectors"]) == set(DETECTORS)
+    (cp,) = combined["tables"].values()
+    assert {row[0] for row in cp["rows"]} >= set(DETECTORS)
+    assert (out / "report.md").is_file()
+
+    # a second call finds every stage done
+    again = micro_run("--detector", "all", "--out", str(out))
+    assert again.exit_code == 0, again.output
+    assert again.output.count("train: done before") == len(DETECTORS)
+
+
+def test_only_the_image_training_is_shared_and_it_does_not_depend_on_the_detector(tmp_path):
+    """The premise of the pool: a bare RT-DETR trained under two detectors' run configs has the
+    same weights (the config differs only in the ignored ``model.detector``)."""
+    from cod_core.engine import train
+
+    runs = [
+        BenchmarkRun(plan=make_plan(RunSettings(detector=name, quick=True)), root=tmp_path / name)
+        for name in DETECTORS
+    ]
+    runs[0].root.mkdir()
+    runs[0].check_settings()
+    data = runs[0].stage_data()
+    keys = {
+        name: [training_key(run, run.plan.training(name), data) for run in runs]
+        for name in ("cod", "lidar", "image")
+    }
+    assert keys["image"][0] == keys["image"][1]
+    assert keys["cod"][0] != keys["cod"][1] and keys["lidar"][0] != keys["lidar"][1]
+
+    weights = []
+    for run in runs:
+        config = run.training_config(run.plan.training("image"), data)
+        config["optimization"]["max_steps"] = 2
+        assert config["model"]["detector"] == run.plan.settings.detector
+        result = train(config, out_dir=run.training_dir("image"), progress=False)
+        weights.append(torch.load(result.last_checkpoint, weights_only=False)["model"])
+    assert weights[0].keys() == weights[1].keys()
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
