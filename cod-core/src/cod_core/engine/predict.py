@@ -17,7 +17,7 @@ import json
 import shutil
 import tempfile
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -88,7 +88,7 @@ class ImageDetectionCache:
         self._detections: dict[tuple, list] = {}
         self.hits = 0
 
-    def get(self, key: tuple, compute: Any) -> list:
+    def get(self, key: tuple, compute: Callable[[], list]) -> list:
         """The detections stored under ``key``, or ``compute()`` stored there."""
         if key in self._detections:
             self.hits += 1
