@@ -92,3 +92,51 @@ def test_children_of_a_killed_parent_end(tmp_path):
         for pid in children:
             if _alive(pid):
                 os.kill(pid, signal.SIGKILL)
+
+
+def _start_forwarding_parent(tmp_path: Path) -> tuple[subprocess.Popen, int]:
+    """A parent running a command through run_forwarding_sigterm (as a torchrun training is
+    run); returns it and the command's process id."""
+    pid_file = tmp_path / "command.pid"
+    command = [
+        sys.executable,
+        "-c",
+        f"import sys; sys.path.insert(0, {str(HERE)!r}); import process_jobs; "
+        f"process_jobs.record_pid_and_wait(pid_file={str(pid_file)!r}, seconds=120.0)",
+    ]
+    script = textwrap.dedent(f"""
+        import sys
+        from cod_core.benchmark.processes import run_forwarding_sigterm
+        try:
+            run_forwarding_sigterm({command!r})
+        except KeyboardInterrupt:
+            sys.exit(130)
+    """)
+    parent = subprocess.Popen([sys.executable, "-c", script])
+    assert _wait_for(pid_file.is_file, 60), "the command did not start"
+    return parent, int(pid_file.read_text())
+
+
+def test_sigterm_is_forwarded_to_the_command(tmp_path):
+    parent, command = _start_forwarding_parent(tmp_path)
+    try:
+        parent.send_signal(signal.SIGTERM)
+        assert parent.wait(timeout=30) == 130  # waited for the command, then interrupted
+        assert not _alive(command)
+    finally:
+        if _alive(command):
+            os.kill(command, signal.SIGKILL)
+
+
+@pytest.mark.skipif(
+    not sys.platform.startswith("linux"), reason="prctl(PR_SET_PDEATHSIG) is Linux's"
+)
+def test_command_of_a_killed_parent_ends(tmp_path):
+    parent, command = _start_forwarding_parent(tmp_path)
+    try:
+        parent.send_signal(signal.SIGKILL)
+        parent.wait(timeout=30)
+        assert _wait_for(lambda: not _alive(command), 10)
+    finally:
+        if _alive(command):
+            os.kill(command, signal.SIGKILL)

@@ -48,10 +48,16 @@ def test_all_pools_trainings_and_trains_the_image_detector_once(micro_run, tmp_p
     assert {row[0] for row in cp["rows"]} >= set(DETECTORS)
     assert (out / "report.md").is_file()
 
-    # a second call finds every stage done
+    assert "done before" not in result.output  # every stage of every run ran in this call
+    stamps = {p: p.stat().st_mtime_ns for p in out.glob("*/train/*/checkpoints/last.pt")}
+    assert len(stamps) == 3 * len(DETECTORS)
+
+    # a second call finds every stage done and trains nothing
     again = micro_run("--detector", "all", "--out", str(out))
     assert again.exit_code == 0, again.output
     assert again.output.count("train: done before") == len(DETECTORS)
+    assert "one pool" not in again.output
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
 
 
 def test_only_the_image_training_is_shared_and_it_does_not_depend_on_the_detector(tmp_path):
@@ -82,3 +88,48 @@ def test_only_the_image_training_is_shared_and_it_does_not_depend_on_the_detecto
         weights.append(torch.load(result.last_checkpoint, weights_only=False)["model"])
     assert weights[0].keys() == weights[1].keys()
     assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+
+
+def _fake_finished_training(run, name, payload: bytes):
+    checkpoint = run.checkpoint(name)
+    checkpoint.parent.mkdir(parents=True)
+    checkpoint.write_bytes(payload)
+    marker = run.dir.marker_path(f"train.{name}")
+    marker.parent.mkdir(parents=True, exist_ok=True)
+    marker.write_text(json.dumps({"seconds": 1.0, "steps": 2, "last_checkpoint": str(checkpoint)}))
+
+
+def test_a_finished_training_is_the_source_and_a_copy_names_its_origin(tmp_path):
+    """The run that has the training finished lends it (not simply the first run); a copy
+    replaces whatever the adopting folder held, and a copy of a copy names the folder where the
+    weights were trained."""
+    import hashlib
+
+    from cod_core.benchmark.side_by_side import _sources, adopt_training
+
+    names = ("pointpillars", "pillarnet", "second")
+    runs = [
+        BenchmarkRun(plan=make_plan(RunSettings(detector=n, quick=True)), root=tmp_path / n)
+        for n in names
+    ]
+    data = {run.root: {"dataset": "kitti", "root": str(tmp_path / "data")} for run in runs}
+    image = runs[0].plan.training("image")
+    key = training_key(runs[0], image, data[runs[0].root])
+    assert _sources(runs, data)[key] is runs[0]  # nothing finished: the first trains it
+
+    _fake_finished_training(runs[1], "image", b"weights trained in pillarnet")
+    assert _sources(runs, data)[key] is runs[1]
+
+    stale = runs[0].training_dir("image") / "log.jsonl"
+    stale.parent.mkdir(parents=True)
+    stale.write_text("an unfinished training of its own\n")
+    adopt_training(runs[0], image, runs[1])
+    adopt_training(runs[2], image, runs[0])  # a copy of the copy
+    origin = str(runs[1].training_dir("image"))
+    for run in (runs[0], runs[2]):
+        marker = json.loads(run.dir.marker_path("train.image").read_text())
+        copy = run.checkpoint("image")
+        assert copy.read_bytes() == b"weights trained in pillarnet"
+        assert marker["trained_in"] == origin and marker["last_checkpoint"] == str(copy)
+        assert marker["checkpoint_sha256"] == hashlib.sha256(copy.read_bytes()).hexdigest()
+    assert not stale.exists()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -62,7 +61,10 @@ def _train_distributed(*, config: dict[str, Any], out_dir: Path, resume: bool, d
         f"--nproc-per-node={devices}", "-m", "cod_core.engine.train", "--config", str(config_file),
         "--out", str(out_dir), "--no-progress", *(["--resume"] if resume else []),
     ]  # fmt: skip
-    status = subprocess.call(command)
+    from cod_core.benchmark.processes import run_forwarding_sigterm
+
+    # a SIGTERM (cod run stopping) reaches torchrun, which stops its workers at a checkpoint
+    status = run_forwarding_sigterm(command)
     if status == 130:
         raise KeyboardInterrupt
     if status != 0:

@@ -16,6 +16,7 @@ import importlib
 import multiprocessing
 import os
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -47,35 +48,60 @@ class Job:
 _PR_SET_PDEATHSIG = 1
 
 
-def _die_with_parent(parent_pid: int) -> None:
-    """Linux: ask for SIGTERM when the parent dies (also by SIGKILL); elsewhere nothing."""
+def request_parent_death_signal() -> bool:
+    """Linux: ask the kernel for SIGTERM when this process's parent dies (also by SIGKILL).
+    False where that is not available or was refused."""
     if not sys.platform.startswith("linux"):
-        return
+        return False
     try:
         libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+        return libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) == 0
     except (OSError, AttributeError):
-        return
+        return False
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    request_parent_death_signal()
     if os.getppid() != parent_pid:  # the parent died before the request was made
         os.kill(os.getpid(), signal.SIGTERM)
 
 
 @contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """While jobs run, SIGTERM to the parent raises KeyboardInterrupt (so the children are
-    stopped and their checkpoints saved, as on Ctrl-C); the previous handler comes back after."""
+def _sigterm(handler: Any) -> Iterator[None]:
+    """``handler`` answers SIGTERM inside the block (main thread only); the previous one after."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-
-    def interrupt(_signum: int, _frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, interrupt)
+    previous = signal.signal(signal.SIGTERM, handler)
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        if previous is not None:  # None: a handler installed from C, which cannot be restored
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupt(_signum: int, _frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def run_forwarding_sigterm(command: Sequence[str]) -> int:
+    """Run ``command`` (e.g. torchrun) to its end and return its exit status. A SIGTERM to this
+    process is passed on to it and waited for, then raises KeyboardInterrupt; on Linux the
+    command also gets SIGTERM should this process die first."""
+    preexec = request_parent_death_signal if sys.platform.startswith("linux") else None
+    # preexec_fn: safe here, no other threads start before
+    process = subprocess.Popen(list(command), preexec_fn=preexec)
+    forwarded: list[int] = []
+
+    def forward(signum: int, _frame: Any) -> None:
+        forwarded.append(signum)
+        process.send_signal(signum)
+
+    with _sigterm(forward):
+        status = process.wait()
+    if forwarded:
+        raise KeyboardInterrupt
+    return status
 
 
 def _child(
@@ -118,7 +144,7 @@ def run_jobs(
     pending = list(jobs)
     running: dict[str, tuple[Job, Any]] = {}
     state = {job.name: "waiting" for job in jobs}
-    with _sigterm_as_interrupt():
+    with _sigterm(_interrupt):
         try:
             while pending or running:
                 while pending and len(running) < max(1, parallel):
@@ -155,12 +181,19 @@ def run_jobs(
                 if running:
                     time.sleep(poll_seconds)
         finally:
-            # SIGTERM: the engine's training stops after its current step and saves its checkpoint
-            for _job, process in running.values():
-                if process.exitcode is None:
-                    process.terminate()
-            for _job, process in running.values():
-                process.join(timeout=STOP_GRACE_SECONDS)
-                if process.exitcode is None:
-                    process.kill()
-                    process.join()
+            # a second SIGTERM must not cut this short (the children would be left running)
+            with _sigterm(signal.SIG_IGN):
+                _stop(list(running.values()))
+
+
+def _stop(running: list[tuple[Job, Any]]) -> None:
+    """SIGTERM to each running child (a training stops after its current step and saves its
+    checkpoint), SIGKILL to any still alive after the grace period."""
+    for _job, process in running:
+        if process.exitcode is None:
+            process.terminate()
+    for _job, process in running:
+        process.join(timeout=STOP_GRACE_SECONDS)
+        if process.exitcode is None:
+            process.kill()
+            process.join()

@@ -90,8 +90,8 @@ class RunDirectory:
         pooled_with: list[str] | None = None,
     ) -> dict[str, Any]:
         """Write the stage's marker (call after every artefact of the stage is on disk);
-        ``pooled_with``: the runs whose stage ran as one pool with this one (``seconds`` is the
-        pool's)."""
+        ``pooled_with``: the runs (this one included) whose stage ran as one pool (``seconds``
+        is then the pool's)."""
         marker = {
             "stage": stage,
             "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),

@@ -9,6 +9,7 @@ folder stays complete on its own) and its report says where it was trained.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -22,6 +23,7 @@ from cod_core.benchmark.processes import Job, run_jobs
 from cod_core.benchmark.progress import JobProgress
 from cod_core.benchmark.run_directory import atomic_write_json
 from cod_core.benchmark.stages import BenchmarkRun, parallel_slots
+from cod_core.errors import CodInputError
 
 #: the order the pool starts jobs in: the longest kinds first (a COD step runs both branches)
 _KIND_ORDER = {"cod": 0, "lidar": 1, "image": 2}
@@ -37,26 +39,59 @@ def training_key(run: BenchmarkRun, training: Training, data: dict[str, Any]) ->
 
 
 def adopt_training(run: BenchmarkRun, training: Training, source: BenchmarkRun) -> None:
-    """Give ``run`` a copy of ``source``'s finished ``training`` (the same engine config)."""
+    """Give ``run`` a copy of ``source``'s finished ``training`` (the same engine config): the
+    training's folder is emptied, the checkpoint copied, then the marker written, which names
+    the folder the weights were trained in and the copy's SHA-256."""
     marker = source.dir.read_marker(f"train.{training.name}")
     source_checkpoint = source.checkpoint(training.name)
     if marker is None or not source_checkpoint.is_file():
-        raise RuntimeError(f"{training.name} of {source.root} did not finish; nothing to adopt")
+        raise CodInputError(
+            f"has no finished {training.name} training to share",
+            path=source.training_dir(training.name),
+        )
+    folder = run.training_dir(training.name)
+    if folder.exists():
+        shutil.rmtree(folder)  # an unfinished training of its own must not sit beside the copy
     target = run.checkpoint(training.name)
-    target.parent.mkdir(parents=True, exist_ok=True)
+    target.parent.mkdir(parents=True)
     partial = target.with_name(target.name + ".partial")
     shutil.copyfile(source_checkpoint, partial)
     os.replace(partial, target)
-    trained_in = str(source.training_dir(training.name))
     atomic_write_json(
         run.dir.marker_path(f"train.{training.name}"),
         {
             **marker,
             "last_checkpoint": str(target),
             "best_checkpoint": None,
-            "trained_in": trained_in,
+            # a copy of a copy still names where the weights were trained
+            "trained_in": marker.get("trained_in", str(source.training_dir(training.name))),
+            "checkpoint_sha256": _sha256(target),
         },
     )
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _sources(
+    runs: Sequence[BenchmarkRun], data: dict[Path, dict[str, Any]]
+) -> dict[str, BenchmarkRun]:
+    """Per training key, the run that has (or will train) it: one whose training finished
+    already, else the first in order."""
+    sources: dict[str, BenchmarkRun] = {}
+    for run in runs:
+        for training in run.plan.trainings:
+            key = training_key(run, training, data[run.root])
+            done = run.dir.is_done(f"train.{training.name}")
+            current = sources.get(key)
+            if current is None or (done and not current.dir.is_done(f"train.{training.name}")):
+                sources[key] = run
+    return sources
 
 
 def train_side_by_side(runs: Sequence[BenchmarkRun]) -> None:
@@ -69,17 +104,13 @@ def train_side_by_side(runs: Sequence[BenchmarkRun]) -> None:
     todo = [run for run in runs if not run.dir.is_done("train")]
     if not todo:
         return
-    first: dict[str, tuple[BenchmarkRun, Training]] = {}
+    sources = _sources(runs, data)
     jobs: list[tuple[int, Job]] = []
     logs: dict[str, tuple[Path, int]] = {}
     adoptions: list[tuple[BenchmarkRun, Training, BenchmarkRun]] = []
-    for run in runs:
-        for training in run.plan.trainings:
-            source, _ = first.setdefault(
-                training_key(run, training, data[run.root]), (run, training)
-            )
-            if run not in todo or run.dir.is_done(f"train.{training.name}"):
-                continue
+    for run in todo:
+        for training in run.unfinished_trainings():
+            source = sources[training_key(run, training, data[run.root])]
             if source is not run:
                 adoptions.append((run, training, source))
                 continue
@@ -102,6 +133,7 @@ def train_side_by_side(runs: Sequence[BenchmarkRun]) -> None:
     pooled = [run.plan.settings.detector for run in todo]
     for run in todo:
         run.dir.mark_done("train", seconds=seconds, outputs=run.train_outputs(), pooled_with=pooled)
+        run.reported.add("train")  # its run() does not call it "done before" in this same call
         run.console.print(f"train: finished in {seconds:.1f} s (one pool: {', '.join(pooled)})")
 
 

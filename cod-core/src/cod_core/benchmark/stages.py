@@ -55,6 +55,8 @@ class BenchmarkRun:
         self.dir = RunDirectory(root=root)
         self.resume = resume
         self.console = console or Console(stderr=True)
+        #: stages already announced in this process (finished here, or found finished)
+        self.reported: set[str] = set()
 
     # ------------------------------------------------------------------ bookkeeping
     @property
@@ -91,15 +93,18 @@ class BenchmarkRun:
     def _stage(self, name: str, body: Callable[[], dict[str, Any]]) -> dict[str, Any]:
         marker = self.dir.read_marker(name)
         if marker is not None:
-            self.console.print(
-                f"[dim]{name}: done before ({marker['seconds']:.0f} s), skipped[/dim]"
-            )
+            if name not in self.reported:
+                self.console.print(
+                    f"[dim]{name}: done before ({marker['seconds']:.0f} s), skipped[/dim]"
+                )
+                self.reported.add(name)
             return marker["outputs"]
         self.console.print(f"[bold]{name}[/bold] …")
         start = time.perf_counter()
         outputs = body()
         seconds = time.perf_counter() - start
         self.dir.mark_done(name, seconds=seconds, outputs=outputs)
+        self.reported.add(name)
         self.console.print(f"{name}: finished in {seconds:.1f} s")
         return outputs
 
