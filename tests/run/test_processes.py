@@ -67,34 +67,7 @@ def _start_parent(tmp_path: Path) -> tuple[subprocess.Popen, list[int]]:
     return parent, [int(p.read_text()) for p in pid_files]
 
 
-def test_sigterm_to_parent_stops_children(tmp_path):
-    parent, children = _start_parent(tmp_path)
-    try:
-        parent.send_signal(signal.SIGTERM)
-        assert parent.wait(timeout=30) == 130  # handled as Ctrl-C, not a silent death
-        assert _wait_for(lambda: not any(_alive(c) for c in children), 10)
-    finally:
-        for pid in children:
-            if _alive(pid):
-                os.kill(pid, signal.SIGKILL)
-
-
-@pytest.mark.skipif(
-    not sys.platform.startswith("linux"), reason="prctl(PR_SET_PDEATHSIG) is Linux's"
-)
-def test_children_of_a_killed_parent_end(tmp_path):
-    parent, children = _start_parent(tmp_path)
-    try:
-        parent.send_signal(signal.SIGKILL)  # no cleanup in the parent at all
-        parent.wait(timeout=30)
-        assert _wait_for(lambda: not any(_alive(c) for c in children), 10)
-    finally:
-        for pid in children:
-            if _alive(pid):
-                os.kill(pid, signal.SIGKILL)
-
-
-def _start_forwarding_parent(tmp_path: Path) -> tuple[subprocess.Popen, int]:
+def _start_forwarding_parent(tmp_path: Path) -> tuple[subprocess.Popen, list[int]]:
     """A parent running a command through run_forwarding_sigterm (as a torchrun training is
     run); returns it and the command's process id."""
     pid_file = tmp_path / "command.pid"
@@ -114,29 +87,40 @@ def _start_forwarding_parent(tmp_path: Path) -> tuple[subprocess.Popen, int]:
     """)
     parent = subprocess.Popen([sys.executable, "-c", script])
     assert _wait_for(pid_file.is_file, 60), "the command did not start"
-    return parent, int(pid_file.read_text())
+    return parent, [int(pid_file.read_text())]
 
 
-def test_sigterm_is_forwarded_to_the_command(tmp_path):
-    parent, command = _start_forwarding_parent(tmp_path)
+#: the two ways cod run starts processes: child jobs (run_jobs), and a command a job runs
+#: (run_forwarding_sigterm, as torchrun is run for a --devices N training)
+STARTS = pytest.mark.parametrize(
+    "start", [_start_parent, _start_forwarding_parent], ids=["jobs", "command"]
+)
+
+
+@STARTS
+def test_sigterm_to_parent_stops_its_processes(tmp_path, start):
+    parent, pids = start(tmp_path)
     try:
         parent.send_signal(signal.SIGTERM)
-        assert parent.wait(timeout=30) == 130  # waited for the command, then interrupted
-        assert not _alive(command)
+        assert parent.wait(timeout=30) == 130  # handled as Ctrl-C, not a silent death
+        assert _wait_for(lambda: not any(_alive(p) for p in pids), 10)
     finally:
-        if _alive(command):
-            os.kill(command, signal.SIGKILL)
+        for pid in pids:
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
 
 
+@STARTS
 @pytest.mark.skipif(
     not sys.platform.startswith("linux"), reason="prctl(PR_SET_PDEATHSIG) is Linux's"
 )
-def test_command_of_a_killed_parent_ends(tmp_path):
-    parent, command = _start_forwarding_parent(tmp_path)
+def test_processes_of_a_killed_parent_end(tmp_path, start):
+    parent, pids = start(tmp_path)
     try:
-        parent.send_signal(signal.SIGKILL)
+        parent.send_signal(signal.SIGKILL)  # no cleanup in the parent at all
         parent.wait(timeout=30)
-        assert _wait_for(lambda: not _alive(command), 10)
+        assert _wait_for(lambda: not any(_alive(p) for p in pids), 10)
     finally:
-        if _alive(command):
-            os.kill(command, signal.SIGKILL)
+        for pid in pids:
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
