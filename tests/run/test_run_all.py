@@ -105,7 +105,7 @@ def test_a_finished_training_is_the_source_and_a_copy_names_its_origin(tmp_path)
     weights were trained."""
     import hashlib
 
-    from cod_core.benchmark.side_by_side import _sources, adopt_training
+    from cod_core.benchmark.side_by_side import _sources, _training_keys, adopt_training
 
     names = ("pointpillars", "pillarnet", "second")
     runs = [
@@ -115,10 +115,12 @@ def test_a_finished_training_is_the_source_and_a_copy_names_its_origin(tmp_path)
     data = {run.root: {"dataset": "kitti", "root": str(tmp_path / "data")} for run in runs}
     image = runs[0].plan.training("image")
     key = training_key(runs[0], image, data[runs[0].root])
-    assert _sources(runs, data)[key] is runs[0]  # nothing finished: the first trains it
+    assert (
+        _sources(runs, _training_keys(runs, data))[key] is runs[0]
+    )  # nothing finished: the first trains it
 
     _fake_finished_training(runs[1], "image", b"weights trained in pillarnet")
-    assert _sources(runs, data)[key] is runs[1]
+    assert _sources(runs, _training_keys(runs, data))[key] is runs[1]
 
     stale = runs[0].training_dir("image") / "log.jsonl"
     stale.parent.mkdir(parents=True)

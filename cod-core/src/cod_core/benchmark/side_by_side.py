@@ -79,19 +79,30 @@ def _sha256(path: Path) -> str:
 
 
 def _sources(
-    runs: Sequence[BenchmarkRun], data: dict[Path, dict[str, Any]]
+    runs: Sequence[BenchmarkRun], keys: dict[tuple[Path, str], str]
 ) -> dict[str, BenchmarkRun]:
     """Per training key, the run that has (or will train) it: one whose training finished
-    already, else the first in order."""
+    already, else the first in order. ``keys``: each (run folder, training name)'s key."""
     sources: dict[str, BenchmarkRun] = {}
     for run in runs:
         for training in run.plan.trainings:
-            key = training_key(run, training, data[run.root])
+            key = keys[run.root, training.name]
             done = run.dir.is_done(f"train.{training.name}")
             current = sources.get(key)
             if current is None or (done and not current.dir.is_done(f"train.{training.name}")):
                 sources[key] = run
     return sources
+
+
+def _training_keys(
+    runs: Sequence[BenchmarkRun], data: dict[Path, dict[str, Any]]
+) -> dict[tuple[Path, str], str]:
+    """Every training's :func:`training_key`, resolved once."""
+    return {
+        (run.root, t.name): training_key(run, t, data[run.root])
+        for run in runs
+        for t in run.plan.trainings
+    }
 
 
 def train_side_by_side(runs: Sequence[BenchmarkRun]) -> None:
@@ -104,13 +115,14 @@ def train_side_by_side(runs: Sequence[BenchmarkRun]) -> None:
     todo = [run for run in runs if not run.dir.is_done("train")]
     if not todo:
         return
-    sources = _sources(runs, data)
+    keys = _training_keys(runs, data)
+    sources = _sources(runs, keys)
     jobs: list[tuple[int, Job]] = []
     logs: dict[str, tuple[Path, int]] = {}
     adoptions: list[tuple[BenchmarkRun, Training, BenchmarkRun]] = []
     for run in todo:
         for training in run.unfinished_trainings():
-            source = sources[training_key(run, training, data[run.root])]
+            source = sources[keys[run.root, training.name]]
             if source is not run:
                 adoptions.append((run, training, source))
                 continue

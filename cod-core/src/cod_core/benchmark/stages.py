@@ -412,10 +412,7 @@ class BenchmarkRun:
             "checkpoints": str(self.root / "train"),
         }
         timings = self.dir.stage_seconds()
-        training_markers = {
-            t.name: self.dir.read_marker(f"train.{t.name}") or {} for t in self.plan.trainings
-        }
-        training_timings = {name: m.get("seconds") for name, m in training_markers.items()}
+        trainings = self.train_outputs()
         md, js = write_reports(
             self.root,
             plan=self.plan,
@@ -423,12 +420,12 @@ class BenchmarkRun:
             verdicts=verdicts,
             scores=scores,
             timings=timings,
-            training_timings={k: v for k, v in training_timings.items() if v is not None},
+            training_timings={
+                n: t["seconds"] for n, t in trainings.items() if t["seconds"] is not None
+            },
             data=data,
             artefacts=artefacts,
-            trained_in={
-                n: m["trained_in"] for n, m in training_markers.items() if "trained_in" in m
-            },
+            trained_in={n: t["trained_in"] for n, t in trainings.items() if "trained_in" in t},
             pooled_with=(self.dir.read_marker("train") or {}).get("pooled_with", []),
         )
         return {"report_md": str(md), "report_json": str(js), **artefacts}
