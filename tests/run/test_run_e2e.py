@@ -133,3 +133,22 @@ def test_unknown_detector_is_one_line(micro_run, tmp_path):
     assert result.exit_code == 1
     assert result.output.strip().count("\n") == 0
     assert "registered detectors" in result.output
+
+
+def test_user_data_without_held_out_frames_is_refused(micro_run, kitti_samples, tmp_path):
+    """Six real KITTI frames without ImageSets: every frame is in train and in val, so the run
+    would score its own training frames. It stops before training, in one line naming the root
+    and the way out."""
+    result = micro_run(
+        "--detector",
+        "pointpillars",
+        "--data-root",
+        str(kitti_samples),
+        "--out",
+        str(tmp_path / "r"),
+    )
+    assert result.exit_code == 1
+    message = result.output.strip().splitlines()[-1]
+    assert str(kitti_samples) in message and "share 6 of the 6 val frames" in message
+    assert "cod data split" in message
+    assert not (tmp_path / "r" / "train").exists()

@@ -59,7 +59,7 @@ def _parse_split(text: str | None) -> dict[str, int] | None:
 
 @click.group("data")
 def data() -> None:
-    """Datasets: generate synthetic data, show a frame, print label statistics."""
+    """Datasets: generate synthetic data, show a frame, print label statistics, write a split."""
 
 
 @data.command("synth")
@@ -261,3 +261,47 @@ def stats_command(root: Path, split: str, fmt: str) -> None:
     console = Console()
     for table in stats_tables(stats, f"{root} [{split}]"):
         console.print(table)
+
+
+@data.command("split")
+@click.argument("root", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option(
+    "--val-fraction",
+    type=click.FloatRange(0.0, 1.0, min_open=True, max_open=True),
+    default=0.5,
+    show_default=True,
+    help="share of the frames that go to val",
+)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(["auto", "kitti", "dair-v2x-i"]),
+    default="auto",
+    show_default=True,
+)
+@click.option("--force", is_flag=True, help="replace ImageSets/train.txt and val.txt if there")
+def split_command(root: Path, val_fraction: float, seed: int, fmt: str, force: bool) -> None:
+    """Write ROOT/ImageSets/train.txt and val.txt: a seeded, disjoint split of every frame.
+
+    A root without split lists puts every frame in every split; `cod run` refuses such a root
+    (its validation frames would be its training frames) and points here.
+    """
+    from cod_datasets.split_lists import write_split_lists
+
+    try:
+        fmt = detect_format(root) if fmt == "auto" else fmt
+        if fmt == "dair-v2x-i" and os.path.lexists(root / "split_data.json"):
+            raise CodInputError(
+                "the DAIR-V2X-I reader takes its splits from this file, not from ImageSets",
+                path=root / "split_data.json",
+            )
+        ids = open_dataset(root, "all", fmt, lidar_only=True).frame_ids
+        written = write_split_lists(
+            root, ids, val_fraction=val_fraction, seed=seed, overwrite=force
+        )
+    except (ValueError, OSError) as exc:  # CodInputError is a ValueError
+        raise click.ClickException(one_line(exc)) from None
+    for path in written.values():
+        count = len(path.read_text(encoding="utf-8").split())
+        click.echo(f"wrote {path} ({count} frames)")

@@ -30,6 +30,24 @@ class SettingsMismatchError(CodInputError):
     """``--out`` holds a run made with other settings."""
 
 
+def check_held_out(train: Any, val: Any, *, root: Path) -> None:
+    """Refuse a user dataset whose ``val`` split shares frames with ``train``: the benchmark
+    reports held-out numbers. A root without split lists puts every frame in every split.
+    Datasets without ``frame_ids`` (a plugin's may not name its frames) are not checked."""
+    train_ids, val_ids = getattr(train, "frame_ids", None), getattr(val, "frame_ids", None)
+    if train_ids is None or val_ids is None:
+        return
+    shared = set(map(str, train_ids)) & set(map(str, val_ids))
+    if shared:
+        raise CodInputError(
+            f"the train and val splits share {len(shared)} of the {len(val_ids)} val frames"
+            f" (first: {min(shared)}), so the validation frames are not held out; write"
+            f" disjoint split lists with `cod data split {root}` (or ImageSets/train.txt and"
+            " val.txt yourself)",
+            path=root,
+        )
+
+
 def parallel_slots(plan: RunPlan) -> int:
     """Child processes side by side: two on a CPU (one per core); one on a GPU, or when each
     training is itself ``--devices N`` processes."""
@@ -134,6 +152,7 @@ class BenchmarkRun:
             spec = get_dataset(s.dataset)
             train = spec.build(root, "train", lidar_only=True)
             val = spec.build(root, "val", lidar_only=True)
+            check_held_out(train, val, root=root)
             return {
                 "root": str(root),
                 "dataset": s.dataset,
