@@ -57,6 +57,16 @@ def _parse_split(text: str | None) -> dict[str, int] | None:
     return out
 
 
+#: ``--format`` of the commands that read a root: its layout tells, unless named
+ROOT_FORMAT = click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(["auto", "kitti", "dair-v2x-i"]),
+    default="auto",
+    show_default=True,
+)
+
+
 @click.group("data")
 def data() -> None:
     """Datasets: generate synthetic data, show a frame, print label statistics, write a split."""
@@ -168,13 +178,7 @@ def synth_command(
 @click.option(
     "--split", default="all", show_default=True, help="split to look in (all: every frame)"
 )
-@click.option(
-    "--format",
-    "fmt",
-    type=click.Choice(["auto", "kitti", "dair-v2x-i"]),
-    default="auto",
-    show_default=True,
-)
+@ROOT_FORMAT
 def show_command(root: Path, frame_id: str, out_path: Path, split: str, fmt: str) -> None:
     """Draw a frame: image with 2D and projected 3D boxes, and a bird's-eye view with the points.
 
@@ -240,13 +244,7 @@ def _dataset_with_frame(
 @data.command("stats")
 @click.argument("root", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--split", default="all", show_default=True, help="a split name, or all frames")
-@click.option(
-    "--format",
-    "fmt",
-    type=click.Choice(["auto", "kitti", "dair-v2x-i"]),
-    default="auto",
-    show_default=True,
-)
+@ROOT_FORMAT
 def stats_command(root: Path, split: str, fmt: str) -> None:
     """Objects per class, per KITTI difficulty and per distance."""
     from rich.console import Console
@@ -273,13 +271,7 @@ def stats_command(root: Path, split: str, fmt: str) -> None:
     help="share of the frames that go to val",
 )
 @click.option("--seed", type=int, default=0, show_default=True)
-@click.option(
-    "--format",
-    "fmt",
-    type=click.Choice(["auto", "kitti", "dair-v2x-i"]),
-    default="auto",
-    show_default=True,
-)
+@ROOT_FORMAT
 @click.option("--force", is_flag=True, help="replace ImageSets/train.txt and val.txt if there")
 def split_command(root: Path, val_fraction: float, seed: int, fmt: str, force: bool) -> None:
     """Write ROOT/ImageSets/train.txt and val.txt: a seeded, disjoint split of every frame.
