@@ -9,6 +9,7 @@ from typing import NoReturn
 
 import click
 
+from cod_core.engine.divergence import TrainingDivergedError
 from cod_core.errors import CodInputError, UnknownPluginError
 
 __all__ = ["fail", "input_errors"]
@@ -20,10 +21,11 @@ def fail(message: str) -> NoReturn:
 
 @contextmanager
 def input_errors() -> Iterator[None]:
-    """Turn the engine's input errors (and unreadable files) into one-line click errors."""
+    """Turn the engine's input errors, unreadable files and a diverged training into one-line
+    click errors."""
     try:
         yield
-    except (CodInputError, UnknownPluginError) as err:
+    except (CodInputError, UnknownPluginError, TrainingDivergedError) as err:
         fail(str(err).splitlines()[0] if str(err) else type(err).__name__)
     except OSError as err:
         where = f"{err.filename}: " if getattr(err, "filename", None) else ""

@@ -40,6 +40,7 @@ from cod_core.engine.checkpoint import (
 from cod_core.engine.config import ConfigError, dump_toml
 from cod_core.engine.data import FrameOrder, batches, build_dataset, frame_loader
 from cod_core.engine.distributed import DistContext, any_rank, mean_over_ranks, setup_distributed
+from cod_core.engine.divergence import check_finite_loss
 from cod_core.engine.ema import ModelEMA
 from cod_core.engine.evaluation import (
     auto_metric,
@@ -266,6 +267,9 @@ class _Run:
         autocast = torch.autocast("cuda", dtype=self.amp_dtype) if self.amp else nullcontext()
         with autocast:
             total, parts = self.forward(batch)
+        value, values = float(total.detach()), {k: float(v) for k, v in parts.items()}
+        check_finite_loss(value, values, step=self.step + 1, epoch=self.epoch,
+                          checkpoints=self.checkpoints)  # fmt: skip
         self.optimizer.zero_grad(set_to_none=True)
         self.scaler.scale(total).backward()
         clip = self.config["optimization"]["grad_clip"]
@@ -279,7 +283,7 @@ class _Run:
             self.ema.update(self.model)
         self.step += 1
         self.epoch_step += 1
-        return float(total.detach()), {k: float(v) for k, v in parts.items()}
+        return value, values
 
 
 def _due(every: int, epoch_done: int, last: bool) -> bool:

@@ -1,0 +1,51 @@
+"""A diverged training (its loss NaN or infinite) stops at that step, in one line naming the
+step and the losses, and saves nothing: never NaN weights scored as a model that finds nothing."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from cod_core.cli.main import build_cli
+from cod_core.engine import train
+from cod_core.engine.divergence import TrainingDivergedError, check_finite_loss
+
+# a step of this size makes the PointPillars weights overflow at once (AdamW steps ~lr)
+EXPLODING = ("optimization.lr=1e30", "optimization.grad_clip=0", "optimization.schedule='constant'")
+
+
+def test_a_finite_loss_passes_and_a_non_finite_one_names_its_parts(tmp_path):
+    check_finite_loss(3.5, {"a": 1.0, "b": 2.5}, step=1, epoch=0, checkpoints=tmp_path)
+    with pytest.raises(TrainingDivergedError, match=r"at step 7 \(epoch 2\); not finite: b=nan\. "):
+        check_finite_loss(
+            math.nan, {"a": 1.0, "b": math.nan}, step=7, epoch=2, checkpoints=tmp_path
+        )
+    with pytest.raises(TrainingDivergedError, match="no single part"):
+        check_finite_loss(math.inf, {"a": 3e38, "b": 3e38}, step=1, epoch=0, checkpoints=tmp_path)
+
+
+def test_training_stops_at_the_first_non_finite_loss_without_saving(run_config, tmp_path):
+    config = run_config(*EXPLODING)  # 8 frames, batch 2: the first checkpoint is after step 4
+    with pytest.raises(TrainingDivergedError) as caught:
+        train(config, out_dir=tmp_path, progress=False)
+    message = str(caught.value)
+    assert "at step 2 (epoch 0)" in message and "loss_cls=nan" in message
+    assert not (tmp_path / "checkpoints" / "last.pt").exists()
+    logged = (tmp_path / "log.jsonl").read_text().count('"type": "train"')
+    assert logged == 1  # step 1 (finite) was logged, nothing after it
+
+
+def test_cod_train_says_it_in_one_line(synthetic_root: Path, tmp_path):
+    sets = [arg for value in EXPLODING for arg in ("--set", value)]
+    result = CliRunner().invoke(
+        build_cli(),
+        ["train", "--lidar-only", "--data-root", str(synthetic_root), "--set",
+         "data.options.frames=10", "--max-steps", "6", "--workers", "0", *sets,
+         "--set", "eval.every_epochs=0", "--out", str(tmp_path), "--no-progress"],
+    )  # fmt: skip
+    assert result.exit_code == 1, result.output
+    assert result.output.startswith("Error: the loss is nan at step 2")
+    assert len(result.output.strip().splitlines()) == 1 and "Traceback" not in result.output
