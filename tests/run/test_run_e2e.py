@@ -14,6 +14,7 @@ TABLE_KEYS = (
     "ap3d_loose",
     "ap3d_strict",
     "bbox",
+    "branch_weights",
     "cp",
     "cp_counts",
     "noise",
@@ -22,6 +23,7 @@ TABLE_KEYS = (
 COUNTS = re.compile(r"^\d+/\d+/\d+$")
 NUMBER = re.compile(r"^(\d+\.\d|n/a)$")
 SHARE_AND_IOU = re.compile(r"^(\d+\.\d \((0|1)\.\d\d\)|n/a)$")
+COUNT_OR_DIFFERENCE = re.compile(r"^\d+(\.\d+)?(e[-+]\d+)?$")
 
 
 def _check_table(table, key):
@@ -29,8 +31,9 @@ def _check_table(table, key):
     assert table["rows"], f"table {key} has no rows"
     for row in table["rows"]:
         assert len(row) == width, f"table {key}: row {row} has {len(row)} cells, not {width}"
-        labels = 2 if key in ("cp", "cp_counts", "noise") else 1
-        pattern = {"projection_ceiling": SHARE_AND_IOU, "cp_counts": COUNTS}.get(key, NUMBER)
+        labels = 2 if key in ("cp", "cp_counts", "noise", "branch_weights") else 1
+        pattern = {"projection_ceiling": SHARE_AND_IOU, "cp_counts": COUNTS,
+                   "branch_weights": COUNT_OR_DIFFERENCE}.get(key, NUMBER)  # fmt: skip
         for cell in row[labels:]:
             assert pattern.match(cell), f"table {key}: cell {cell!r} is not a percentage"
     return table

@@ -347,6 +347,7 @@ class BenchmarkRun:
 
     # ------------------------------------------------------------------ report
     def stage_report(self, data: dict[str, Any]) -> dict[str, Any]:
+        from cod_core.benchmark.branch_weights import branch_weight_table
         from cod_core.benchmark.claims import run_verdicts
         from cod_core.benchmark.gallery_stage import write_run_gallery
         from cod_core.benchmark.report import write_reports
@@ -355,6 +356,9 @@ class BenchmarkRun:
         scores = self.load_scores()
         ceilings = self.load_ceilings()
         tables = run_tables(self.plan, scores, ceilings=ceilings)
+        branch = branch_weight_table(self.plan, self.checkpoint)
+        if branch is not None:
+            tables = [*tables, branch[0]]
         verdicts = run_verdicts(self.plan, scores, ceilings=ceilings)
         gallery = write_run_gallery(self, data)
         evaluate = self.dir.read_marker("evaluate") or {}
