@@ -38,8 +38,10 @@ def test_existing_list_is_not_replaced_without_overwrite(tmp_path):
     with pytest.raises(CodInputError, match=r"val\.txt: a split list is already there"):
         write_split_lists(tmp_path, ["000000", "000001"])
     assert (tmp_path / "ImageSets" / "val.txt").read_text() == "000001\n"
-    write_split_lists(tmp_path, ["000000", "000001"], overwrite=True)
-    assert (tmp_path / "ImageSets" / "train.txt").is_file()
+    write_split_lists(tmp_path, ["000000", "000001", "000002"], overwrite=True)
+    train = (tmp_path / "ImageSets" / "train.txt").read_text().split()
+    val = (tmp_path / "ImageSets" / "val.txt").read_text().split()
+    assert sorted(train + val) == ["000000", "000001", "000002"] and len(val) == 2
 
 
 def test_cli_writes_lists_the_kitti_reader_takes(kitti_samples, tmp_path):

@@ -11,7 +11,7 @@ from click.testing import CliRunner
 
 from cod_core.cli.main import build_cli
 from cod_core.engine import train
-from cod_core.engine.divergence import TrainingDivergedError, check_finite_loss
+from cod_core.engine.divergence import TrainingDivergedError, check_finite_loss, divergence_error
 
 # a step of this size makes the PointPillars weights overflow at once (AdamW steps ~lr)
 EXPLODING = ("optimization.lr=1e30", "optimization.grad_clip=0", "optimization.schedule='constant'")
@@ -25,6 +25,9 @@ def test_a_finite_loss_passes_and_a_non_finite_one_names_its_parts(tmp_path):
         )
     with pytest.raises(TrainingDivergedError, match="no single part"):
         check_finite_loss(math.inf, {"a": 3e38, "b": 3e38}, step=1, epoch=0, checkpoints=tmp_path)
+    # a distributed training stops on every process: the ones whose own loss is finite say so
+    other = divergence_error(1.0, {"a": 1.0}, step=3, epoch=0, checkpoints=tmp_path)
+    assert "the loss of another process is not finite at step 3" in str(other)
 
 
 def test_training_stops_at_the_first_non_finite_loss_without_saving(run_config, tmp_path):
@@ -34,8 +37,9 @@ def test_training_stops_at_the_first_non_finite_loss_without_saving(run_config, 
     message = str(caught.value)
     assert "at step 2 (epoch 0)" in message and "loss_cls=nan" in message
     assert not (tmp_path / "checkpoints" / "last.pt").exists()
-    logged = (tmp_path / "log.jsonl").read_text().count('"type": "train"')
-    assert logged == 1  # step 1 (finite) was logged, nothing after it
+    log = (tmp_path / "log.jsonl").read_text()
+    assert log.count('"type": "train"') == 1  # step 1 (finite) was logged, nothing after it
+    assert '"type": "diverged"' in log and '"step": 2' in log  # what torchrun's caller reads
 
 
 def test_cod_train_says_it_in_one_line(synthetic_root: Path, tmp_path):

@@ -6,10 +6,11 @@ points' crop to the camera's view)."""
 from __future__ import annotations
 
 import json
+import math
 
 import torch
 
-from cod_core.benchmark.branch_weights import BRANCH_PREFIX, compare_branch
+from cod_core.benchmark.branch_weights import BRANCH_PREFIX, branch_caption, compare_branch
 
 
 def _detector_state() -> dict[str, torch.Tensor]:
@@ -49,3 +50,22 @@ def test_cod_trained_without_noise_holds_the_detector_alone_weights(micro_run, t
     # the comparison tells them apart: with noise the crop moves and the branch trains otherwise
     assert rows["`cod`"][1] == "paper" and rows["`cod`"][2] == tensors
     assert int(rows["`cod`"][3]) < int(tensors) and float(rows["`cod`"][4]) > 0.0
+
+
+def test_the_caption_concludes_only_from_a_reproducible_training():
+    same = {"training_noise": "none", "tensors": 3, "equal": 3, "missing": []}
+    other = {"training_noise": "none", "tensors": 3, "equal": 2, "missing": ["bn.running_mean"]}
+    assert "bit for bit" in branch_caption({"c": same}, clean="c", deterministic=True)
+    assert "something else reaches" in branch_caption({"c": other}, clean="c", deterministic=True)
+    assert "1 tensors missing" in branch_caption({"c": other}, clean="c", deterministic=True)
+    on_gpu = branch_caption({"c": other}, clean="c", deterministic=False)
+    assert "not expected to be equal" in on_gpu and "something else" not in on_gpu
+    assert "--ablation adds" in branch_caption({}, clean=None, deterministic=True)
+
+
+def test_a_nan_weight_shows_as_nan_not_as_zero():
+    lidar = _detector_state()
+    cod = {BRANCH_PREFIX + k: v.clone() for k, v in lidar.items()}
+    cod[BRANCH_PREFIX + "conv.weight"][0, 0] = float("nan")
+    found = compare_branch(cod, lidar)
+    assert found["equal"] == 2 and math.isnan(found["max_abs_difference"])

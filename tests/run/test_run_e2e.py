@@ -152,6 +152,6 @@ def test_user_data_without_held_out_frames_is_refused(micro_run, kitti_samples, 
     )
     assert result.exit_code == 1
     message = result.output.strip().splitlines()[-1]
-    assert str(kitti_samples) in message and "share 6 of the 6 val frames" in message
-    assert "cod data split" in message
+    assert str(kitti_samples.resolve()) in message and "share 6 of the 6 val frames" in message
+    assert "standard 3712/3769 lists" in message and "cod data split" in message
     assert not (tmp_path / "r" / "train").exists()

@@ -1,4 +1,4 @@
-"""Error types raised for bad input anywhere in COD.
+"""Error types of COD: bad input anywhere, an unknown plugin name, a diverged training.
 
 Every error raised for a user's file says which file (and, where it applies, which key or
 line) and what is wrong, in one line.
@@ -27,3 +27,8 @@ class UnknownPluginError(KeyError):
 
     def __str__(self) -> str:  # KeyError would quote the message
         return str(self.args[0])
+
+
+class TrainingDivergedError(FloatingPointError):
+    """A training step's loss is NaN or infinite; the message names the step and the parts
+    (raised by the engine before the optimizer step, so no NaN weights are saved)."""

@@ -277,7 +277,9 @@ def split_command(root: Path, val_fraction: float, seed: int, fmt: str, force: b
     """Write ROOT/ImageSets/train.txt and val.txt: a seeded, disjoint split of every frame.
 
     A root without split lists puts every frame in every split; `cod run` refuses such a root
-    (its validation frames would be its training frames) and points here.
+    (its validation frames would be its training frames). The split is random per frame: right
+    for a set of independent frames (synthetic ones); frames of driving sequences (real KITTI)
+    would leak near-duplicates across it, so use the standard lists there (3712 / 3769).
     """
     from cod_datasets.split_lists import write_split_lists
 

@@ -10,6 +10,7 @@ alone is that crop's doing, not joint training's. This table measures it in ever
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -29,8 +30,9 @@ def compare_branch(
     """Compare the 3D branch of a COD state dict with a bare detector's state dict.
 
     Returns:
-        ``tensors`` (the detector's), ``equal`` (bit for bit), ``max_abs_difference`` over the
-        floating-point tensors, and ``missing`` (detector keys the COD model lacks, or whose
+        ``tensors`` (the detector's), ``equal`` (bit for bit; integer buffers that differ count
+        as not equal), ``max_abs_difference`` over the floating-point tensors (NaN when either
+        side holds a NaN there), and ``missing`` (detector keys the COD model lacks, or whose
         shape differs).
     """
     equal, worst, missing = 0, 0.0, []
@@ -41,8 +43,9 @@ def compare_branch(
             continue
         if torch.equal(other, tensor):
             equal += 1
-        elif tensor.is_floating_point():
-            worst = max(worst, float((other.double() - tensor.double()).abs().max()))
+        elif tensor.is_floating_point() and other.numel():
+            gap = float((other.double() - tensor.double()).abs().max())
+            worst = gap if math.isnan(gap) or math.isnan(worst) else max(worst, gap)
     return {
         "tensors": len(lidar_model),
         "equal": equal,
@@ -51,47 +54,62 @@ def compare_branch(
     }
 
 
-def _caption(rows: Mapping[str, dict[str, Any]], clean: str | None) -> str:
+def branch_caption(
+    rows: Mapping[str, Mapping[str, Any]], *, clean: str | None, deterministic: bool
+) -> str:
+    """What the table shows: ``clean`` is the COD training without noise (None without
+    ``--ablation``); ``deterministic`` whether the trainings were bit-reproducible (one CPU
+    process; CUDA kernels and several processes are not), without which equality is not
+    expected and no conclusion is drawn."""
     lead = (
         "COD's LiDAR queries are detached, so the image losses never reach its 3D branch; "
         "calibration noise reaches it only through the crop of the points to the camera's view"
     )
+    if not deterministic:
+        return lead + (
+            ". These trainings ran on a GPU or in several processes, whose kernels are not "
+            "bit-reproducible: the weights are not expected to be equal, compare the differences."
+        )
     if clean is None:
         return lead + ". --ablation adds a COD trained without noise, whose branch should equal it."
-    same = rows[clean]["equal"] == rows[clean]["tensors"] and not rows[clean]["missing"]
-    if same:
+    row = rows[clean]
+    if row["equal"] == row["tensors"] and not row["missing"]:
         return (
             lead + ". COD trained without noise holds the detector-alone weights bit for bit, "
             "so a 3D gap of COD trained with noise to the detector alone is that crop's effect."
         )
+    missing = f" ({len(row['missing'])} tensors missing or reshaped)" if row["missing"] else ""
     return (
-        lead + ". Yet COD trained without noise differs from the detector alone: something "
-        "else reaches the 3D branch."
+        lead + f". Yet COD trained without noise differs from the detector alone{missing}: "
+        "something else reaches the 3D branch."
     )
 
 
 def branch_weight_table(
-    plan: RunPlan, checkpoint: Callable[[str], Path]
-) -> tuple[TableData, dict[str, dict[str, Any]]] | None:
-    """The table of every COD training's 3D branch against the ``lidar`` training, and its
-    numbers per training name; None when the run trains no detector alone."""
-    from cod_core.engine.checkpoint import read_checkpoint
+    plan: RunPlan, checkpoint: Callable[[str], Path], *, deterministic: bool
+) -> TableData | None:
+    """The table of every COD training's 3D branch against the ``lidar`` training, with the
+    weights each is predicted with (:func:`~cod_core.engine.checkpoint.evaluated_weights`);
+    None when the run trains no detector alone or a checkpoint cannot be read (it is an
+    addition to the report, never a reason for the report to fail)."""
+    from cod_core.engine.checkpoint import CheckpointError, evaluated_weights, read_checkpoint
 
-    names = {t.name for t in plan.trainings}
-    if "lidar" not in names:
+    if "lidar" not in {t.name for t in plan.trainings}:
         return None
-    lidar = read_checkpoint(checkpoint("lidar"))["model"]
-    rows: dict[str, dict[str, Any]] = {}
-    for training in plan.trainings:
-        if training.kind != "cod":
-            continue
-        cod = read_checkpoint(checkpoint(training.name))["model"]
-        rows[training.name] = {
-            "training_noise": training.calibration_noise,
-            **compare_branch(cod, lidar),
-        }
+    try:
+        lidar = evaluated_weights(read_checkpoint(checkpoint("lidar")))
+        rows: dict[str, dict[str, Any]] = {}
+        for training in plan.trainings:
+            if training.kind == "cod":
+                cod = evaluated_weights(read_checkpoint(checkpoint(training.name)))
+                rows[training.name] = {
+                    "training_noise": training.calibration_noise,
+                    **compare_branch(cod, lidar),
+                }
+    except (CheckpointError, KeyError):
+        return None
     clean = next((n for n, r in rows.items() if r["training_noise"] == "none"), None)
-    table = TableData(
+    return TableData(
         key="branch_weights",
         title="COD's 3D branch against the detector trained alone — weight tensors",
         columns=("COD model", "training noise", "tensors", "bit-equal", "max |difference|"),
@@ -105,6 +123,5 @@ def branch_weight_table(
             )
             for name, r in rows.items()
         ),
-        caption=_caption(rows, clean),
+        caption=branch_caption(rows, clean=clean, deterministic=deterministic),
     )
-    return table, rows

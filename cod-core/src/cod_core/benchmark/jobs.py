@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
@@ -49,6 +50,19 @@ def train_job(
     )
 
 
+def _diverged_message(log: Path) -> str | None:
+    """The message of the training's ``diverged`` record, when its log has one."""
+    if not log.is_file():
+        return None
+    for line in reversed(log.read_text(encoding="utf-8", errors="replace").splitlines()):
+        if '"diverged"' in line:
+            try:
+                return str(json.loads(line)["message"])
+            except (ValueError, KeyError, TypeError):
+                return None
+    return None
+
+
 def _train_distributed(*, config: dict[str, Any], out_dir: Path, resume: bool, devices: int) -> int:
     """``devices`` processes under torchrun (``python -m cod_core.engine.train``, the command
     ``cod train --devices N`` runs) on the resolved config; returns the steps trained."""
@@ -68,8 +82,10 @@ def _train_distributed(*, config: dict[str, Any], out_dir: Path, resume: bool, d
     if status == 130:
         raise KeyboardInterrupt
     if status != 0:
+        reason = _diverged_message(out_dir / "log.jsonl")
         raise RuntimeError(
-            f"torchrun training exited with status {status} (log: {out_dir / 'log.jsonl'})"
+            f"torchrun training exited with status {status}"
+            + (f": {reason}" if reason else f" (log: {out_dir / 'log.jsonl'})")
         )
     from cod_core.benchmark.progress import last_step
 

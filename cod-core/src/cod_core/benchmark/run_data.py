@@ -12,23 +12,40 @@ from cod_core.benchmark.plan import RunPlan
 from cod_core.benchmark.progress import frame_progress
 from cod_core.errors import CodInputError
 
+#: split lists a dataset root may hold (KITTI reads ImageSets; DAIR-V2X-I split_data.json first)
+SPLIT_LISTS: tuple[str, ...] = ("split_data.json", "ImageSets/train.txt", "ImageSets/val.txt")
+
 
 def check_held_out(train: Any, val: Any, *, root: Path) -> None:
-    """Refuse a user dataset whose ``val`` split shares frames with ``train``: the benchmark
-    reports held-out numbers. A root without split lists puts every frame in every split.
-    Datasets without ``frame_ids`` (a plugin's may not name its frames) are not checked."""
+    """Refuse a user dataset with an empty split, or whose ``val`` split shares frames with
+    ``train``: the benchmark reports held-out numbers. A root without split lists puts every
+    frame in every split. Datasets without ``frame_ids`` (a plugin's may not name its frames)
+    are checked for emptiness only."""
+    for name, split in (("train", train), ("val", val)):
+        if len(split) == 0:
+            raise CodInputError(f"the {name} split holds no frames", path=root)
     train_ids, val_ids = getattr(train, "frame_ids", None), getattr(val, "frame_ids", None)
     if train_ids is None or val_ids is None:
         return
     shared = set(map(str, train_ids)) & set(map(str, val_ids))
-    if shared:
+    if not shared:
+        return
+    overlap = (
+        f"the train and val splits share {len(shared)} of the {len(val)} val frames"
+        f" (first: {min(shared)}), so the validation frames are not held out"
+    )
+    lists = [name for name in SPLIT_LISTS if (root / name).exists()]
+    if lists:
         raise CodInputError(
-            f"the train and val splits share {len(shared)} of the {len(val_ids)} val frames"
-            f" (first: {min(shared)}), so the validation frames are not held out; write"
-            f" disjoint split lists with `cod data split {root}` (or ImageSets/train.txt and"
-            " val.txt yourself)",
-            path=root,
+            f"{overlap}: make the split lists ({', '.join(lists)}) disjoint", path=root
         )
+    raise CodInputError(
+        f"{overlap} (a root without split lists puts every frame in both): add"
+        " ImageSets/train.txt and val.txt — for real KITTI the standard 3712/3769 lists"
+        f" (OpenPCDet's data/kitti/ImageSets) — or `cod data split {root}` for a set of"
+        " independent frames (a random frame-level split)",
+        path=root,
+    )
 
 
 def prepare_run_data(plan: RunPlan, *, console: Console) -> dict[str, Any]:

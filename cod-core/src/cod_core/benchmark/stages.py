@@ -356,9 +356,10 @@ class BenchmarkRun:
         scores = self.load_scores()
         ceilings = self.load_ceilings()
         tables = run_tables(self.plan, scores, ceilings=ceilings)
-        branch = branch_weight_table(self.plan, self.checkpoint)
+        branch = branch_weight_table(self.plan, self.checkpoint,
+                                     deterministic=parallel_slots(self.plan) == 2)  # fmt: skip
         if branch is not None:
-            tables = [*tables, branch[0]]
+            tables = [*tables, branch]
         verdicts = run_verdicts(self.plan, scores, ceilings=ceilings)
         gallery = write_run_gallery(self, data)
         evaluate = self.dir.read_marker("evaluate") or {}

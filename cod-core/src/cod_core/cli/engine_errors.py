@@ -9,8 +9,7 @@ from typing import NoReturn
 
 import click
 
-from cod_core.engine.divergence import TrainingDivergedError
-from cod_core.errors import CodInputError, UnknownPluginError
+from cod_core.errors import CodInputError, TrainingDivergedError, UnknownPluginError
 
 __all__ = ["fail", "input_errors"]
 

@@ -145,6 +145,17 @@ def load_weights(model: nn.Module, weights: Mapping[str, torch.Tensor], *, path:
     model.load_state_dict(weights)
 
 
+def evaluated_weights(state: dict[str, Any], *, use_ema: bool = True) -> dict[str, Any]:
+    """The state dict a checkpoint is evaluated and predicted with: ``inference`` (EMA and
+    precise BatchNorm applied, when written at an evaluation), else the EMA weights, else the
+    training weights; with ``use_ema=False`` always the training weights."""
+    if use_ema and state.get("inference"):
+        return state["inference"]
+    if use_ema and state.get("ema"):
+        return state["ema"]["module"]
+    return state["model"]
+
+
 def load_checkpoint(
     path: str | Path, *, expected: Mapping[str, Any] | None = None, use_ema: bool = True
 ) -> tuple[nn.Module, dict[str, Any]]:
@@ -163,11 +174,5 @@ def load_checkpoint(
     if expected is not None:
         check_identity(state, expected, path=path)
     model = build_model(state["config"])
-    if use_ema and state.get("inference"):
-        weights = state["inference"]
-    elif use_ema and state.get("ema"):
-        weights = state["ema"]["module"]
-    else:
-        weights = state["model"]
-    load_weights(model, weights, path=path)
+    load_weights(model, evaluated_weights(state, use_ema=use_ema), path=path)
     return model.eval(), state["config"]

@@ -40,7 +40,7 @@ from cod_core.engine.checkpoint import (
 from cod_core.engine.config import ConfigError, dump_toml
 from cod_core.engine.data import FrameOrder, batches, build_dataset, frame_loader
 from cod_core.engine.distributed import DistContext, any_rank, mean_over_ranks, setup_distributed
-from cod_core.engine.divergence import check_finite_loss
+from cod_core.engine.divergence import divergence_error
 from cod_core.engine.ema import ModelEMA
 from cod_core.engine.evaluation import (
     auto_metric,
@@ -267,11 +267,14 @@ class _Run:
         autocast = torch.autocast("cuda", dtype=self.amp_dtype) if self.amp else nullcontext()
         with autocast:
             total, parts = self.forward(batch)
-        value, values = float(total.detach()), {k: float(v) for k, v in parts.items()}
-        check_finite_loss(value, values, step=self.step + 1, epoch=self.epoch,
-                          checkpoints=self.checkpoints)  # fmt: skip
         self.optimizer.zero_grad(set_to_none=True)
         self.scaler.scale(total).backward()
+        value, values = float(total.detach()), {k: float(v) for k, v in parts.items()}
+        if any_rank(self.context, not math.isfinite(value)):  # before the step changes weights
+            error = divergence_error(value, values, step=self.step + 1, epoch=self.epoch,
+                                     checkpoints=self.checkpoints)  # fmt: skip
+            self.log.write({"type": "diverged", "step": self.step + 1, "message": str(error)})
+            raise error
         clip = self.config["optimization"]["grad_clip"]
         if clip > 0:
             self.scaler.unscale_(self.optimizer)
