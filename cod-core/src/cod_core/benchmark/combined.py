@@ -3,31 +3,37 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any
 
 from cod_core.benchmark.run_directory import atomic_write_json, atomic_write_text
 from cod_core.benchmark.tables import TableData, combined_cp_table
 
-if TYPE_CHECKING:
-    from cod_core.benchmark.stages import BenchmarkRun
-
 
 def write_combined_report(
-    root: Path, runs: Mapping[str, BenchmarkRun]
+    root: Path,
+    scores: Mapping[str, Mapping[str, Mapping[str, Any]]],
+    reports: Mapping[str, Path],
+    *,
+    seeds: int = 1,
 ) -> tuple[TableData, tuple[Path, Path]]:
-    """``root/report.md`` and ``root/report.json`` with the CP of every detector; each detector's
-    own report stays in ``root/<detector>/``."""
-    scores = {name: run.load_scores() for name, run in runs.items()}
+    """``root/report.md`` and ``root/report.json`` with the CP of every detector.
+
+    ``scores``: per detector, its run's scores (with ``--seeds N``, their mean over the seeds);
+    ``reports``: per detector, the ``report.json`` they come from (in ``root/<detector>/``).
+    """
     table = combined_cp_table(scores)
+    if seeds > 1:
+        table = replace(table, title=f"{table.title} — mean over {seeds} training seeds")
     lines = ["# cod run --detector all", "", table.to_markdown(), "## Per detector", ""]
-    lines += [f"- {name}: `{run.root / 'report.md'}`" for name, run in runs.items()]
+    lines += [f"- {name}: `{Path(path).with_suffix('.md')}`" for name, path in reports.items()]
     md = atomic_write_text(root / "report.md", "\n".join(lines) + "\n")
     js = atomic_write_json(
         root / "report.json",
         {
             "tables": {table.key: table.to_dict()},
-            "detectors": {name: str(run.root / "report.json") for name, run in runs.items()},
+            "detectors": {name: str(path) for name, path in reports.items()},
         },
     )
     return table, (md, js)

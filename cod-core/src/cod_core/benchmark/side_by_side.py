@@ -1,4 +1,4 @@
-"""The train stages of several runs (``cod run --detector all``) as one pool of jobs.
+"""The train stages of several runs (``cod run --detector all``, ``--seeds N``) as one pool of jobs.
 
 Run one after the other, four detectors' runs would each train the same separate RT-DETR (its
 engine config does not depend on the 3D detector), and each run's second slot would idle once
@@ -105,6 +105,15 @@ def _training_keys(
     }
 
 
+def run_labels(runs: Sequence[BenchmarkRun]) -> dict[Path, str]:
+    """A name per run for its jobs and the report: the detector, or ``<detector>-seed<S>`` when
+    several runs share a detector (``cod run --seeds N``)."""
+    detectors = [run.plan.settings.detector for run in runs]
+    if len(set(detectors)) == len(detectors):
+        return {run.root: d for run, d in zip(runs, detectors)}
+    return {run.root: f"{run.plan.settings.detector}-seed{run.plan.settings.seed}" for run in runs}
+
+
 def train_side_by_side(runs: Sequence[BenchmarkRun]) -> None:
     """Prepare every run (folder, settings, data) and finish the train stage of each as one pool.
 
@@ -117,6 +126,7 @@ def train_side_by_side(runs: Sequence[BenchmarkRun]) -> None:
         return
     keys = _training_keys(runs, data)
     sources = _sources(runs, keys)
+    labels = run_labels(runs)
     jobs: list[tuple[int, Job]] = []
     logs: dict[str, tuple[Path, int]] = {}
     adoptions: list[tuple[BenchmarkRun, Training, BenchmarkRun]] = []
@@ -126,7 +136,7 @@ def train_side_by_side(runs: Sequence[BenchmarkRun]) -> None:
             if source is not run:
                 adoptions.append((run, training, source))
                 continue
-            name = f"{run.plan.settings.detector}.{training.name}"
+            name = f"{labels[run.root]}.{training.name}"
             job, logs[name] = run.training_job(training, data[run.root], name=name)
             jobs.append((_KIND_ORDER.get(training.kind, 0), job))
     start = time.perf_counter()
@@ -142,11 +152,11 @@ def train_side_by_side(runs: Sequence[BenchmarkRun]) -> None:
     for run, training, source in adoptions:
         adopt_training(run, training, source)
     seconds = time.perf_counter() - start
-    pooled = [run.plan.settings.detector for run in todo]
+    pooled = [labels[run.root] for run in todo]
     for run in todo:
         run.dir.mark_done("train", seconds=seconds, outputs=run.train_outputs(), pooled_with=pooled)
         run.reported.add("train")  # its run() does not call it "done before" in this same call
         run.console.print(f"train: finished in {seconds:.1f} s (one pool: {', '.join(pooled)})")
 
 
-__all__ = ["adopt_training", "train_side_by_side", "training_key"]
+__all__ = ["adopt_training", "run_labels", "train_side_by_side", "training_key"]

@@ -47,9 +47,10 @@ def _make_run(settings, out: Path, resume: bool):
     return BenchmarkRun(plan=plan, root=out, resume=resume)
 
 
-def _finish_run(run, console):
+def _finish_run(run, console, *, show_tables: bool = True):
     """The run's remaining stages, then its tables and verdicts (from report.json, so a second
-    call over a finished run shows the same tables)."""
+    call over a finished run shows the same tables); only the verdicts with ``show_tables``
+    false (one seed of ``--seeds N``)."""
     from cod_core.benchmark.claims import Verdict
     from cod_core.benchmark.report import print_results
     from cod_core.benchmark.tables import TableData
@@ -58,8 +59,22 @@ def _finish_run(run, console):
     report = json.loads(Path(outputs["report_json"]).read_text(encoding="utf-8"))
     tables = [TableData.from_dict(key, t) for key, t in report["tables"].items()]
     verdicts = [Verdict.from_dict(c) for c in report["claims"]]
-    print_results(console, run.plan, tables, verdicts)
+    if not show_tables:
+        console.print(f"[bold]seed {run.plan.settings.seed}[/bold] ({run.root})")
+    print_results(console, run.plan, tables if show_tables else [], verdicts)
     return outputs
+
+
+def _summarize_seeds(seed_runs, out: Path, console):
+    """``out/report.md`` / ``report.json`` over the seeds' runs, printed; returns the mean
+    scores and the paths."""
+    from cod_core.benchmark.report import print_results
+    from cod_core.benchmark.seed_summary import write_seed_summary
+
+    tables, verdicts, mean, paths = write_seed_summary(out, seed_runs)
+    console.print(f"[bold]mean over {len(seed_runs)} training seeds[/bold]")
+    print_results(console, seed_runs[0].plan, tables, verdicts)
+    return mean, paths
 
 
 @click.command("run")
@@ -110,6 +125,14 @@ def _finish_run(run, console):
 )
 @click.option("--seed", type=int, default=0, show_default=True, help="training and noise seed")
 @click.option(
+    "--seeds",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="train every model under N training seeds (--seed, --seed+1, …; one run each in "
+    "<out>/seed-S/) and judge the claims on their mean; N times the training time",
+)
+@click.option(
     "--data-seed",
     type=int,
     default=0,
@@ -129,6 +152,7 @@ def run(
     quick: bool,
     shared_image_head: bool,
     seed: int,
+    seeds: int,
     data_seed: int,
 ) -> None:
     """Train COD and its baselines, predict the validation split under calibration noise,
@@ -156,37 +180,57 @@ def run(
     base_out = out or default_out(
         detector, dataset=dataset, preset=preset, quick=quick, data_seed=data_seed
     )
-    per_detector = {}
+    from cod_core.benchmark.seed_summary import seed_folder, training_seeds
+
+    seed_list = training_seeds(seed, seeds)
+    per_detector = {}  # name -> [(run, outputs)] per seed
     try:
         runs = []
         for name in detectors:
-            settings = RunSettings(
-                detector=name,
-                dataset=dataset,
-                data_root=data_root,
-                preset=preset,
-                epochs=epochs,
-                ablation=ablation,
-                devices=devices,
-                quick=quick,
-                shared_image_head=shared_image_head,
-                seed=seed,
-                data_seed=data_seed,
-            )
-            run_out = base_out / name if detector == "all" else base_out
-            runs.append(_make_run(settings, run_out, resume))
+            detector_out = base_out / name if detector == "all" else base_out
+            for one_seed in seed_list:
+                settings = RunSettings(
+                    detector=name,
+                    dataset=dataset,
+                    data_root=data_root,
+                    preset=preset,
+                    epochs=epochs,
+                    ablation=ablation,
+                    devices=devices,
+                    quick=quick,
+                    shared_image_head=shared_image_head,
+                    seed=one_seed,
+                    data_seed=data_seed,
+                )
+                run_out = seed_folder(detector_out, one_seed) if seeds > 1 else detector_out
+                runs.append(_make_run(settings, run_out, resume))
         if len(runs) > 1:
             from cod_core.benchmark.side_by_side import train_side_by_side
 
             # every distinct training once (the RT-DETR is the same for all), on both slots
             train_side_by_side(runs)
-        for name, one in zip(detectors, runs):
-            per_detector[name] = (one, _finish_run(one, console))
+        for one in runs:
+            name = one.plan.settings.detector
+            outputs = _finish_run(one, console, show_tables=seeds == 1)
+            per_detector.setdefault(name, []).append((one, outputs))
+        detector_scores, detector_reports = {}, {}
+        for name, finished in per_detector.items():
+            if seeds > 1:
+                detector_out = base_out / name if detector == "all" else base_out
+                detector_scores[name], paths = _summarize_seeds(
+                    [r for r, _o in finished], detector_out, console
+                )
+                detector_reports[name] = paths[1]
+                console.print(f"seeds:   {paths[0]}")
+            else:
+                ((one, _o),) = finished
+                detector_scores[name] = one.load_scores()
+                detector_reports[name] = one.root / "report.json"
         if detector == "all":
             from cod_core.benchmark.combined import write_combined_report
 
             table, paths = write_combined_report(
-                base_out, {n: r for n, (r, _o) in per_detector.items()}
+                base_out, detector_scores, detector_reports, seeds=seeds
             )
             console.print(table.to_rich())
             console.print(f"combined: {paths[0]}")
@@ -200,7 +244,9 @@ def run(
             err=True,
         )
         sys.exit(130)
-    for name, (_run, outputs) in per_detector.items():
-        if len(per_detector) > 1:
-            console.print(f"[bold]{name}[/bold]")
-        _print_paths(outputs, console)
+    for name, finished in per_detector.items():
+        for one, outputs in finished:
+            if len(per_detector) > 1 or len(finished) > 1:
+                label = name + (f", seed {one.plan.settings.seed}" if len(finished) > 1 else "")
+                console.print(f"[bold]{label}[/bold]")
+            _print_paths(outputs, console)

@@ -1,0 +1,286 @@
+"""``cod run --seeds N``: the same benchmark trained under N training seeds, and its summary.
+
+One training is one draw. On the default synthetic set, PillarNet trained alone with only its
+training seed changed moves its Car 3D AP over 13 points and projection's Car Bbox AP over 24
+(README, "How much one training varies"): more than the margins of the claims. So a verdict of
+one seed says little about the method; ``--seeds N`` runs the benchmark under the seeds
+``seed, seed + 1, …`` (each seed draws the trainings and the calibration noise) and judges the
+claims on the mean over them.
+
+Every seed is a complete run of its own in ``<out>/seed-<S>/`` (the same held-out frames, its
+own trainings, predictions, report and gallery; resumable like any run). This module writes
+``<out>/report.md`` and ``<out>/report.json`` from those runs:
+
+- the paper's tables on the mean over the seeds (every score averaged element-wise);
+- the spread of every number a claim reads: each seed's value, mean, standard deviation
+  (n - 1), min and max;
+- each claim and floor judged on the mean scores, with the seeds it holds in;
+- a table of every seed's verdicts.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from cod_core.benchmark.claims import Verdict, run_verdicts
+from cod_core.benchmark.plan import CLASS_NAMES
+from cod_core.benchmark.report import QUICK_BANNER, package_versions
+from cod_core.benchmark.run_directory import atomic_write_json, atomic_write_text
+from cod_core.benchmark.scoring import ap_value, cp_value
+from cod_core.benchmark.tables import TableData, fmt, run_tables
+
+if TYPE_CHECKING:
+    from cod_core.benchmark.stages import BenchmarkRun
+
+Scores = Mapping[str, Mapping[str, Any]]
+
+
+def training_seeds(first: int, count: int) -> list[int]:
+    """The training seeds of ``--seed first --seeds count``: ``first, first + 1, …``."""
+    if count < 1:
+        raise ValueError(f"--seeds must be at least 1, got {count}")
+    return [first + i for i in range(count)]
+
+
+def seed_folder(base: Path, seed: int) -> Path:
+    """Where the run of one training seed lives."""
+    return base / f"seed-{seed}"
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def mean_of(values: Sequence[Any]) -> Any:
+    """The element-wise mean of equally shaped score structures (dicts, lists, numbers).
+
+    A number is averaged (None if any seed has None, i.e. the devkit did not evaluate it); a
+    dict keeps the keys every seed has; lists of one length are averaged element by element;
+    anything else (names, messages) is the first seed's.
+    """
+    first = values[0]
+    if all(isinstance(v, Mapping) for v in values):
+        keys = [k for k in first if all(k in v for v in values)]
+        return {k: mean_of([v[k] for v in values]) for k in keys}
+    if all(isinstance(v, list) for v in values) and len({len(v) for v in values}) == 1:
+        return [mean_of([v[i] for v in values]) for i in range(len(first))]
+    if any(v is None for v in values) and all(v is None or _is_number(v) for v in values):
+        return None
+    if all(_is_number(v) for v in values):
+        return math.fsum(float(v) for v in values) / len(values)
+    return first
+
+
+def mean_scores(per_seed: Sequence[Scores]) -> dict[str, Any]:
+    """Every prediction's scores averaged over the seeds (:func:`mean_of`)."""
+    return mean_of([dict(s) for s in per_seed])
+
+
+#: (label, getter) of one number a claim or floor reads
+ClaimNumber = tuple[str, Callable[[Scores], float]]
+
+
+def _bbox(prediction: str) -> Callable[[Scores], float]:
+    return lambda s: ap_value(s[prediction], "Car", "bbox") or 0.0
+
+
+def _ap3d(prediction: str) -> Callable[[Scores], float]:
+    return lambda s: ap_value(s[prediction], "Car", "3d", overlaps="loose") or 0.0
+
+
+def _cp(prediction: str, class_name: str) -> Callable[[Scores], float]:
+    return lambda s: cp_value(s[prediction], class_name)
+
+
+def claim_numbers(dataset: str) -> list[ClaimNumber]:
+    """The numbers the claims and floors of ``dataset`` are judged on (Car moderate; Bbox AP at
+    IoU 0.7, 3D AP at IoU 0.5; CP per class), in the order the claims read them."""
+    if dataset == "dair-v2x-i":
+        out: list[ClaimNumber] = [
+            ("COD Bbox AP Car", _bbox("cod-none")),
+            ("projection Bbox AP Car", _bbox("projection-none")),
+        ]
+        for c in CLASS_NAMES:
+            out += [(f"COD CP {c}", _cp("cod-none", c)),
+                    (f"matching CP {c}", _cp("matching-none", c))]  # fmt: skip
+        return out
+    out = [
+        ("paper noise: COD Bbox AP Car", _bbox("cod-paper")),
+        ("paper noise: projection Bbox AP Car", _bbox("projection-paper")),
+    ]
+    for c in CLASS_NAMES:
+        out += [(f"paper noise: COD CP {c}", _cp("cod-paper", c)),
+                (f"paper noise: matching CP {c}", _cp("matching-paper", c))]  # fmt: skip
+    out += [
+        ("noise-free: COD Bbox AP Car", _bbox("cod-none")),
+        ("noise-free: projection Bbox AP Car", _bbox("projection-none")),
+        ("COD 3D AP Car (IoU 0.5)", _ap3d("cod-none")),
+        ("detector alone 3D AP Car (IoU 0.5)", _ap3d("projection-none")),
+    ]
+    return out
+
+
+def spread(values: Sequence[float]) -> dict[str, float | None]:
+    """Mean, sample standard deviation (None for one value), min and max."""
+    mean = math.fsum(values) / len(values)
+    std = (
+        math.sqrt(math.fsum((v - mean) ** 2 for v in values) / (len(values) - 1))
+        if len(values) > 1
+        else None
+    )
+    return {"mean": mean, "std": std, "min": min(values), "max": max(values)}
+
+
+def spread_table(
+    seeds: Sequence[int], numbers: Sequence[str], values: Sequence[Sequence[float]]
+) -> TableData:
+    """``values[i][j]``: number ``numbers[i]`` of seed ``seeds[j]``."""
+    rows = []
+    for label, per_seed in zip(numbers, values):
+        s = spread(per_seed)
+        rows.append((label, *(fmt(v) for v in per_seed), fmt(s["mean"]), fmt(s["std"]),
+                     f"{fmt(s['min'])}–{fmt(s['max'])}"))  # fmt: skip
+    return TableData(
+        key="seed_spread",
+        title=f"The claims' numbers over {len(seeds)} training seeds",
+        columns=("number", *(f"seed {s}" for s in seeds), "mean", "std", "min–max"),
+        rows=tuple(rows),
+        caption="moderate, R40, percent, held-out validation frames; only the seed differs "
+        "between columns (training and calibration-noise draws; same data, same frames); "
+        "std with n - 1",
+    )
+
+
+def seed_verdict_table(seeds: Sequence[int], per_seed: Sequence[Sequence[Verdict]]) -> TableData:
+    """PASS / FAIL of every claim and floor in every seed."""
+    keys = [v.key for v in per_seed[0]]
+    rows = []
+    for i, key in enumerate(keys):
+        labels = [verdicts[i].label for verdicts in per_seed]
+        rows.append(
+            (f"{per_seed[0][i].kind}: {key}", *labels, f"{labels.count('PASS')}/{len(seeds)}")
+        )
+    return TableData(
+        key="seed_verdicts",
+        title="Every seed's verdicts",
+        columns=("claim / floor", *(f"seed {s}" for s in seeds), "holds"),
+        rows=tuple(rows),
+        caption="each seed's own run judged alone (its report.md in seed-<S>/)",
+    )
+
+
+def mean_verdicts(
+    seeds: Sequence[int], on_mean: Sequence[Verdict], per_seed: Sequence[Sequence[Verdict]]
+) -> list[Verdict]:
+    """The claims judged on the mean scores, each saying in which seeds it holds alone."""
+    out = []
+    for i, verdict in enumerate(on_mean):
+        failing = [s for s, verdicts in zip(seeds, per_seed) if not verdicts[i].passed]
+        held = len(seeds) - len(failing)
+        note = f"holds in {held} of {len(seeds)} seeds" + (
+            f" (fails in seed {', '.join(map(str, failing))})" if failing else ""
+        )
+        out.append(
+            replace(
+                verdict,
+                statement=f"{verdict.statement} [mean over {len(seeds)} training seeds]",
+                numbers=f"{verdict.numbers}; {note}",
+            )
+        )
+    return out
+
+
+def summarize_seeds(
+    runs: Sequence[BenchmarkRun],
+) -> tuple[list[TableData], list[Verdict], dict[str, Any]]:
+    """Tables (the run's tables on the mean scores, then the spread and the verdicts per seed),
+    the verdicts on the mean, and the mean scores of finished ``runs`` (one per seed)."""
+    plan = runs[0].plan
+    seeds = [run.plan.settings.seed for run in runs]
+    per_seed_scores = [run.load_scores() for run in runs]
+    # the ceilings project the ground truth through each seed's noise draws: averaged like scores
+    per_seed_ceilings = [run.load_ceilings() for run in runs]
+    ceilings = None if None in per_seed_ceilings else mean_of(per_seed_ceilings)
+    per_seed_verdicts = [
+        run_verdicts(run.plan, s, ceilings=c)
+        for run, s, c in zip(runs, per_seed_scores, per_seed_ceilings)
+    ]
+    mean = mean_scores(per_seed_scores)
+    tag = f" — mean over {len(seeds)} training seeds ({', '.join(map(str, seeds))})"
+    tables = [replace(t, title=t.title + tag) for t in run_tables(plan, mean, ceilings=ceilings)]
+    numbers = claim_numbers(plan.settings.dataset)
+    values = [[get(s) for s in per_seed_scores] for _label, get in numbers]
+    tables += [
+        spread_table(seeds, [label for label, _get in numbers], values),
+        seed_verdict_table(seeds, per_seed_verdicts),
+    ]
+    verdicts = mean_verdicts(seeds, run_verdicts(plan, mean, ceilings=ceilings), per_seed_verdicts)
+    return tables, verdicts, mean
+
+
+def write_seed_summary(
+    root: Path, runs: Sequence[BenchmarkRun]
+) -> tuple[list[TableData], list[Verdict], dict[str, Any], tuple[Path, Path]]:
+    """``root/report.md`` and ``root/report.json`` over the finished runs of every seed."""
+    tables, verdicts, mean = summarize_seeds(runs)
+    seeds = [run.plan.settings.seed for run in runs]
+    s = runs[0].plan.settings
+    lines = [
+        f"# cod run — {s.detector} on {s.dataset}, {len(seeds)} training seeds",
+        "",
+        *([f"> **{QUICK_BANNER}**", ""] if s.quick else []),
+        "Every model was trained once per seed (the seed also draws the calibration noise); the "
+        f"data and the held-out frames are the same in every seed (data seed {s.data_seed}). The "
+        "claims are judged on the mean.",
+        "",
+        "## Claims and floors",
+        "",
+    ]
+    lines += [f"- **{v.label}** ({v.kind}) {v.statement}: {v.numbers}" for v in verdicts]
+    lines += ["", "## Tables", ""] + [t.to_markdown() for t in tables]
+    lines += ["## Per seed", "", "| seed | report | " + " | ".join(_STAGES) + " |",
+              "|---|---|" + "---:|" * len(_STAGES)]  # fmt: skip
+    for run in runs:
+        timings = run.dir.stage_seconds()
+        cells = [f"{timings[k]:.0f} s" if k in timings else "-" for k in _STAGES]
+        lines.append(
+            f"| {run.plan.settings.seed} | `{run.root / 'report.md'}` | " + " | ".join(cells) + " |"
+        )
+    lines += ["", "The train stage trains every seed's models as one pool; its time is the pool's. "
+              "Each seed's report.md also has its plots, gallery and branch-weight table.",
+              "", "## Package versions", ""]  # fmt: skip
+    versions = package_versions()
+    lines += [f"- {name} {ver}" for name, ver in versions.items()]
+    md = atomic_write_text(root / "report.md", "\n".join(lines) + "\n")
+    js = atomic_write_json(
+        root / "report.json",
+        {
+            "seeds": seeds,
+            "claims": [v.to_dict() for v in verdicts],
+            "tables": {t.key: t.to_dict() for t in tables},
+            "mean_scores": mean,
+            "runs": {str(run.plan.settings.seed): str(run.root / "report.json") for run in runs},
+            "versions": versions,
+        },
+    )
+    return tables, verdicts, mean, (md, js)
+
+
+_STAGES = ("data", "train", "predict", "evaluate", "report")
+
+__all__ = [
+    "claim_numbers",
+    "mean_of",
+    "mean_scores",
+    "mean_verdicts",
+    "seed_folder",
+    "spread",
+    "spread_table",
+    "summarize_seeds",
+    "training_seeds",
+    "write_seed_summary",
+]

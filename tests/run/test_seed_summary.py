@@ -1,0 +1,180 @@
+"""``cod run --seeds N``: one run per seed, the claims judged on the mean, the spread reported."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+
+import pytest
+
+from cod_core.benchmark.claims import Verdict, kitti_verdicts
+from cod_core.benchmark.plan import CLASS_NAMES, NOISE_SETTINGS
+from cod_core.benchmark.scoring import ap_value, cp_value
+from cod_core.benchmark.seed_summary import (
+    claim_numbers,
+    mean_of,
+    mean_scores,
+    mean_verdicts,
+    spread,
+    spread_table,
+    training_seeds,
+)
+
+
+def _prediction(bbox: float, ap3d: float, cp: float) -> dict:
+    """A PredictionScores.to_dict()-shaped dict with Car moderate Bbox (strict), 3D (loose), CP."""
+
+    def kitti(metric, value):
+        per_class = {
+            c: {m: {"R40": [0.0, value if (m == metric and c == "Car") else 0.0, 0.0]}
+                for m in ("bbox", "3d")}
+            for c in CLASS_NAMES
+        }  # fmt: skip
+        return {"kitti": per_class, "mAP": {}, "settings": {"frames": 2}}
+
+    return {
+        "kitti_strict": kitti("bbox", bbox),
+        "kitti_loose": kitti("3d", ap3d),
+        "cp": {"cp": {c: {"cp": cp, "tp": 3} for c in CLASS_NAMES}},
+    }
+
+
+def _run_scores(**by_prediction) -> dict:
+    scores = {
+        f"{m}-{n}": _prediction(0.0, 0.0, 0.0)
+        for m in ("cod", "projection", "matching")
+        for n in NOISE_SETTINGS
+    }
+    scores.update(by_prediction)
+    return scores
+
+
+def test_training_seeds_count_up_from_the_first():
+    assert training_seeds(3, 2) == [3, 4]
+    assert training_seeds(0, 1) == [0]
+    with pytest.raises(ValueError, match="at least 1"):
+        training_seeds(0, 0)
+
+
+def test_mean_of_averages_numbers_and_keeps_the_shape():
+    a = {"ap": [10.0, 20.0, None], "name": "cod-paper", "n": 2, "only_a": 1.0, "nested": {"x": 1}}
+    b = {"ap": [30.0, 40.0, None], "name": "cod-paper", "n": 4, "nested": {"x": 2}}
+    assert mean_of([a, b]) == {"ap": [20.0, 30.0, None], "name": "cod-paper", "n": 3.0,
+                               "nested": {"x": 1.5}}  # fmt: skip
+    # a number the devkit did not evaluate in one seed has no mean
+    assert mean_of([{"v": 1.0}, {"v": None}]) == {"v": None}
+    assert mean_of([[1.0, 2.0], [3.0]]) == [1.0, 2.0]  # unequal lists: not averaged
+
+
+def test_spread_is_mean_sample_std_min_max():
+    assert spread([1.0, 2.0, 3.0]) == {"mean": 2.0, "std": 1.0, "min": 1.0, "max": 3.0}
+    assert spread([5.0])["std"] is None
+    table = spread_table([0, 1, 2], ["x"], [[1.0, 2.0, 3.0]])
+    assert table.columns == ("number", "seed 0", "seed 1", "seed 2", "mean", "std", "min–max")
+    assert table.rows == (("x", "1.0", "2.0", "3.0", "2.0", "1.0", "1.0–3.0"),)
+
+
+def test_claim_numbers_read_what_the_claims_read():
+    scores = _run_scores(
+        **{
+            "cod-paper": _prediction(60.0, 75.0, 50.0),
+            "projection-paper": _prediction(30.0, 76.0, 10.0),
+            "matching-paper": _prediction(30.0, 76.0, 40.0),
+            "cod-none": _prediction(62.0, 74.0, 60.0),
+            "projection-none": _prediction(70.0, 76.5, 60.0),
+        }
+    )
+    numbers = {label: get(scores) for label, get in claim_numbers("kitti")}
+    assert numbers["paper noise: COD Bbox AP Car"] == 60.0
+    assert numbers["paper noise: projection Bbox AP Car"] == 30.0
+    assert numbers["paper noise: matching CP Cyclist"] == 40.0
+    assert numbers["noise-free: projection Bbox AP Car"] == 70.0
+    assert numbers["COD 3D AP Car (IoU 0.5)"] == 74.0
+    assert numbers["detector alone 3D AP Car (IoU 0.5)"] == 76.5
+    assert len(numbers) == 6 + 2 * len(CLASS_NAMES)
+    dair = {label for label, _get in claim_numbers("dair-v2x-i")}
+    assert "projection Bbox AP Car" in dair and f"matching CP {CLASS_NAMES[0]}" in dair
+
+
+def test_the_claims_are_judged_on_the_mean_and_name_the_seeds_that_fail():
+    # seed 0: COD 60 vs projection 45 under noise (x1.33, FAIL); seed 1: 60 vs 30 (x2, PASS);
+    # their mean 60 vs 37.5 is x1.6: the claim holds on the mean and in one of the two seeds
+    seed0 = _run_scores(**{"cod-paper": _prediction(60.0, 0, 0),
+                           "projection-paper": _prediction(45.0, 0, 0)})  # fmt: skip
+    seed1 = _run_scores(**{"cod-paper": _prediction(60.0, 0, 0),
+                           "projection-paper": _prediction(30.0, 0, 0)})  # fmt: skip
+    mean = mean_scores([seed0, seed1])
+    assert ap_value(mean["projection-paper"], "Car", "bbox") == 37.5
+    assert cp_value(mean["cod-none"], "Car") == 0.0
+    per_seed = [kitti_verdicts(seed0), kitti_verdicts(seed1)]
+    verdicts = {v.key: v for v in mean_verdicts([0, 1], kitti_verdicts(mean), per_seed)}
+    ratio = verdicts["noisy_bbox_ratio"]
+    assert ratio.passed and "x1.60" in ratio.numbers
+    assert ratio.numbers.endswith("holds in 1 of 2 seeds (fails in seed 0)")
+    assert "[mean over 2 training seeds]" in ratio.statement
+    floor = verdicts["floor_bbox"]  # COD's noise-free Bbox AP 0 in both seeds
+    assert not floor.passed and floor.numbers.endswith("holds in 0 of 2 seeds (fails in seed 0, 1)")
+
+
+def test_a_claim_that_holds_in_every_seed_says_so():
+    v = Verdict(key="k", kind="claim", statement="s", numbers="1 >= 0", passed=True)
+    (out,) = mean_verdicts([4, 5, 6], [v], [[v], [v], [v]])
+    assert out.numbers == "1 >= 0; holds in 3 of 3 seeds" and out.passed
+
+
+def test_micro_run_under_two_seeds(micro_run, tmp_path):
+    out = tmp_path / "seeds"
+    result = micro_run("--detector", "pointpillars", "--seeds", "2", "--out", str(out))
+    assert result.exit_code == 0, result.output
+    runs = {s: json.loads((out / f"seed-{s}" / "report.json").read_text()) for s in (0, 1)}
+    for seed in runs:
+        assert (out / f"seed-{seed}" / "report.md").is_file()
+        assert f"seed {seed} (training" in (out / f"seed-{seed}" / "report.md").read_text()
+    # every model trained under each seed in its own folder, with different weights
+    for model in ("cod", "image", "lidar"):
+        a, b = (out / f"seed-{s}" / "train" / model / "checkpoints" / "last.pt" for s in (0, 1))
+        assert a.is_file() and b.is_file() and a.read_bytes() != b.read_bytes(), model
+
+    summary = json.loads((out / "report.json").read_text())
+    assert summary["seeds"] == [0, 1]
+    assert summary["runs"] == {str(s): str(out / f"seed-{s}" / "report.json") for s in (0, 1)}
+    tables = summary["tables"]
+    # the run's score tables, on the mean scores (the branch-weight diagnostic stays per seed)
+    assert set(runs[0]["tables"]) - {"branch_weights"} <= set(tables)
+    assert {"seed_spread", "seed_verdicts"} <= set(tables)
+
+    # the mean table's cells are the mean of the seeds' scores
+    mean = summary["mean_scores"]
+    for name in runs[0]["scores"]:
+        per_seed = [ap_value(r["scores"][name], "Car", "bbox") for r in runs.values()]
+        expected = None if None in per_seed else sum(per_seed) / 2
+        got = ap_value(mean[name], "Car", "bbox")
+        assert got == expected or math.isclose(got, expected), name
+
+    # the spread table quotes each seed's own number
+    spread_rows = {row[0]: row for row in tables["seed_spread"]["rows"]}
+    row = spread_rows["noise-free: COD Bbox AP Car"]
+    for column, seed in ((1, 0), (2, 1)):
+        value = ap_value(runs[seed]["scores"]["cod-none"], "Car", "bbox") or 0.0
+        assert row[column] == f"{value:.1f}"
+
+    # every seed's verdicts, and the verdicts on the mean naming how many seeds they hold in
+    verdict_rows = tables["seed_verdicts"]["rows"]
+    assert len(verdict_rows) == len(summary["claims"]) == len(runs[0]["claims"])
+    for i, claim in enumerate(summary["claims"]):
+        assert verdict_rows[i][1:3] == [runs[0]["claims"][i]["verdict"],
+                                       runs[1]["claims"][i]["verdict"]]  # fmt: skip
+        assert re.search(r"holds in [0-2] of 2 seeds", claim["numbers"])
+    markdown = (out / "report.md").read_text()
+    assert "NOT the benchmark" in markdown and "## Per seed" in markdown
+    assert "mean over 2 training seeds" in result.output
+    assert str(out / "report.md") in result.output
+
+    # a second call finds both runs done and trains nothing
+    stamps = {p: p.stat().st_mtime_ns for p in out.glob("seed-*/train/*/checkpoints/last.pt")}
+    again = micro_run("--detector", "pointpillars", "--seeds", "2", "--out", str(out))
+    assert again.exit_code == 0, again.output
+    assert again.output.count("train: done before") == 2
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+    assert json.loads((out / "report.json").read_text())["tables"] == tables
