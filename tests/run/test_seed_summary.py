@@ -7,11 +7,15 @@ import math
 import re
 
 import pytest
+import torch
 
 from cod_core.benchmark.claims import Verdict, kitti_verdicts
-from cod_core.benchmark.plan import CLASS_NAMES, NOISE_SETTINGS
+from cod_core.benchmark.combined import write_combined_report
+from cod_core.benchmark.plan import CLASS_NAMES, NOISE_SETTINGS, RunSettings, make_plan
 from cod_core.benchmark.scoring import ap_value, cp_value
 from cod_core.benchmark.seed_summary import (
+    SEEDS_FILE,
+    check_seed_layout,
     claim_numbers,
     mean_of,
     mean_scores,
@@ -20,6 +24,8 @@ from cod_core.benchmark.seed_summary import (
     spread_table,
     training_seeds,
 )
+from cod_core.benchmark.side_by_side import run_labels
+from cod_core.benchmark.stages import BenchmarkRun, SettingsMismatchError
 
 
 def _prediction(bbox: float, ap3d: float, cp: float) -> dict:
@@ -65,6 +71,8 @@ def test_mean_of_averages_numbers_and_keeps_the_shape():
     # a number the devkit did not evaluate in one seed has no mean
     assert mean_of([{"v": 1.0}, {"v": None}]) == {"v": None}
     assert mean_of([[1.0, 2.0], [3.0]]) == [1.0, 2.0]  # unequal lists: not averaged
+    # whatever the order of the seeds
+    assert mean_of([{"a": 1.0}, None]) is None and mean_of([None, {"a": 1.0}]) is None
 
 
 def test_spread_is_mean_sample_std_min_max():
@@ -73,6 +81,47 @@ def test_spread_is_mean_sample_std_min_max():
     table = spread_table([0, 1, 2], ["x"], [[1.0, 2.0, 3.0]])
     assert table.columns == ("number", "seed 0", "seed 1", "seed 2", "mean", "std", "min–max")
     assert table.rows == (("x", "1.0", "2.0", "3.0", "2.0", "1.0", "1.0–3.0"),)
+    # the mean column is what the claims read from the mean scores, when given
+    table = spread_table([0, 1], ["x"], [[0.0, 80.0]], [0.0])
+    assert table.rows[0][3] == "0.0"
+
+
+def test_a_folder_holds_either_one_run_or_a_run_per_seed(tmp_path):
+    single = tmp_path / "single"
+    single.mkdir()
+    (single / "run.json").write_text("{}")
+    with pytest.raises(SettingsMismatchError, match=r"run\.json: holds a run of one seed"):
+        check_seed_layout(single, [0, 1])
+    check_seed_layout(single, [0])  # the run itself goes on
+
+    multi = tmp_path / "multi"
+    check_seed_layout(multi, [0, 1])
+    assert json.loads((multi / SEEDS_FILE).read_text()) == {"seeds": [0, 1]}
+    with pytest.raises(SettingsMismatchError, match="holds a --seeds N run"):
+        check_seed_layout(multi, [0])
+    left = tmp_path / "left"  # seed folders of a run whose seeds.json was lost
+    (left / "seed-0").mkdir(parents=True)
+    (left / "seed-0" / "run.json").write_text("{}")
+    with pytest.raises(SettingsMismatchError):
+        check_seed_layout(left, [0])
+
+
+def test_runs_of_one_detector_are_named_by_seed_and_the_combined_title_says_mean(tmp_path):
+    runs = [
+        BenchmarkRun(
+            plan=make_plan(RunSettings(detector="pointpillars", quick=True, seed=s)),
+            root=tmp_path / f"seed-{s}",
+        )
+        for s in (0, 1)
+    ]
+    assert list(run_labels(runs).values()) == ["pointpillars-seed0", "pointpillars-seed1"]
+    assert list(run_labels(runs[:1]).values()) == ["pointpillars"]
+    scores = {"pointpillars": _run_scores(), "pillarnet": _run_scores()}
+    reports = {d: tmp_path / d / "report.json" for d in scores}
+    table, (md, js) = write_combined_report(tmp_path, scores, reports, seeds=2)
+    assert table.title.endswith("mean over 2 seeds") and table.title in md.read_text()
+    assert json.loads(js.read_text())["detectors"] == {d: str(p) for d, p in reports.items()}
+    assert f"`{tmp_path / 'pillarnet' / 'report.md'}`" in md.read_text()
 
 
 def test_claim_numbers_read_what_the_claims_read():
@@ -86,6 +135,10 @@ def test_claim_numbers_read_what_the_claims_read():
         }
     )
     numbers = {label: get(scores) for label, get in claim_numbers("kitti")}
+    verdicts = {v.key: v.numbers for v in kitti_verdicts(scores)}
+    # the numbers the claims print are the ones read here
+    assert "60.0" in verdicts["noisy_bbox_ratio"] and "30.0" in verdicts["noisy_bbox_ratio"]
+    assert "40.0" in verdicts["noisy_cp"] and "76.5" in verdicts["joint_3d_gap"]
     assert numbers["paper noise: COD Bbox AP Car"] == 60.0
     assert numbers["paper noise: projection Bbox AP Car"] == 30.0
     assert numbers["paper noise: matching CP Cyclist"] == 40.0
@@ -112,7 +165,7 @@ def test_the_claims_are_judged_on_the_mean_and_name_the_seeds_that_fail():
     ratio = verdicts["noisy_bbox_ratio"]
     assert ratio.passed and "x1.60" in ratio.numbers
     assert ratio.numbers.endswith("holds in 1 of 2 seeds (fails in seed 0)")
-    assert "[mean over 2 training seeds]" in ratio.statement
+    assert "[mean over 2 seeds]" in ratio.statement
     floor = verdicts["floor_bbox"]  # COD's noise-free Bbox AP 0 in both seeds
     assert not floor.passed and floor.numbers.endswith("holds in 0 of 2 seeds (fails in seed 0, 1)")
 
@@ -133,8 +186,13 @@ def test_micro_run_under_two_seeds(micro_run, tmp_path):
         assert f"seed {seed} (training" in (out / f"seed-{seed}" / "report.md").read_text()
     # every model trained under each seed in its own folder, with different weights
     for model in ("cod", "image", "lidar"):
-        a, b = (out / f"seed-{s}" / "train" / model / "checkpoints" / "last.pt" for s in (0, 1))
-        assert a.is_file() and b.is_file() and a.read_bytes() != b.read_bytes(), model
+        a, b = (
+            torch.load(out / f"seed-{s}" / "train" / model / "checkpoints" / "last.pt",
+                       map_location="cpu", weights_only=False)["model"]
+            for s in (0, 1)
+        )  # fmt: skip
+        assert a.keys() == b.keys()
+        assert any(not torch.equal(a[k], b[k]) for k in a if a[k].is_floating_point()), model
 
     summary = json.loads((out / "report.json").read_text())
     assert summary["seeds"] == [0, 1]
@@ -165,10 +223,15 @@ def test_micro_run_under_two_seeds(micro_run, tmp_path):
     for i, claim in enumerate(summary["claims"]):
         assert verdict_rows[i][1:3] == [runs[0]["claims"][i]["verdict"],
                                        runs[1]["claims"][i]["verdict"]]  # fmt: skip
-        assert re.search(r"holds in [0-2] of 2 seeds", claim["numbers"])
+        held = [runs[s]["claims"][i]["verdict"] for s in (0, 1)].count("PASS")
+        assert f"holds in {held} of 2 seeds" in claim["numbers"]
+    for row in tables["cp_counts"]["rows"]:  # mean counts: whole or one decimal
+        for cell in row[2:]:
+            assert all(re.fullmatch(r"\d+(\.\d)?", part) for part in cell.split("/")), cell
+    assert summary["benchmark"] is False and "NOT the benchmark" in summary["note"]
     markdown = (out / "report.md").read_text()
     assert "NOT the benchmark" in markdown and "## Per seed" in markdown
-    assert "mean over 2 training seeds" in result.output
+    assert "mean over 2 seeds" in result.output
     assert str(out / "report.md") in result.output
 
     # a second call finds both runs done and trains nothing
@@ -178,3 +241,11 @@ def test_micro_run_under_two_seeds(micro_run, tmp_path):
     assert again.output.count("train: done before") == 2
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
     assert json.loads((out / "report.json").read_text())["tables"] == tables
+
+    # a run of one seed into the same folder is refused in one line, before any work
+    single = micro_run("--detector", "pointpillars", "--out", str(out))
+    assert single.exit_code == 1
+    assert single.output.strip().splitlines() == [
+        f"error: {out}: holds a --seeds N run (seed-*/ folders); pass --seeds again or use "
+        "another --out"
+    ]

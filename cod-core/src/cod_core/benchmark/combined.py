@@ -25,7 +25,7 @@ def write_combined_report(
     """
     table = combined_cp_table(scores)
     if seeds > 1:
-        table = replace(table, title=f"{table.title} — mean over {seeds} training seeds")
+        table = replace(table, title=f"{table.title} — mean over {seeds} seeds")
     lines = ["# cod run --detector all", "", table.to_markdown(), "## Per detector", ""]
     lines += [f"- {name}: `{Path(path).with_suffix('.md')}`" for name, path in reports.items()]
     md = atomic_write_text(root / "report.md", "\n".join(lines) + "\n")

@@ -1,4 +1,4 @@
-"""``cod run --seeds N``: the same benchmark trained under N training seeds, and its summary.
+"""``cod run --seeds N``: the benchmark under N seeds (trainings, noise draws), its summary.
 
 One training is one draw. On the default synthetic set, PillarNet trained alone with only its
 training seed changed moves its Car 3D AP over 13 points and projection's Car Bbox AP over 24
@@ -20,6 +20,7 @@ own trainings, predictions, report and gallery; resumable like any run). This mo
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
@@ -31,6 +32,7 @@ from cod_core.benchmark.plan import CLASS_NAMES
 from cod_core.benchmark.report import QUICK_BANNER, package_versions
 from cod_core.benchmark.run_directory import atomic_write_json, atomic_write_text
 from cod_core.benchmark.scoring import ap_value, cp_value
+from cod_core.benchmark.stages import SettingsMismatchError
 from cod_core.benchmark.tables import TableData, fmt, run_tables
 
 if TYPE_CHECKING:
@@ -40,7 +42,7 @@ Scores = Mapping[str, Mapping[str, Any]]
 
 
 def training_seeds(first: int, count: int) -> list[int]:
-    """The training seeds of ``--seed first --seeds count``: ``first, first + 1, …``."""
+    """The seeds of ``--seed first --seeds count``: ``first, first + 1, …``."""
     if count < 1:
         raise ValueError(f"--seeds must be at least 1, got {count}")
     return [first + i for i in range(count)]
@@ -51,6 +53,28 @@ def seed_folder(base: Path, seed: int) -> Path:
     return base / f"seed-{seed}"
 
 
+#: written into ``<out>`` by ``--seeds N``: the folder holds one run per seed, not a run
+SEEDS_FILE = "seeds.json"
+
+
+def check_seed_layout(base: Path, seeds: Sequence[int]) -> None:
+    """Refuse to mix a run of one seed and a ``--seeds N`` run in one ``--out`` (their reports
+    would overwrite each other); record ``seeds`` in ``base/seeds.json`` for ``--seeds N``."""
+    single = base / "run.json"
+    multi = (base / SEEDS_FILE).is_file() or any(base.glob("seed-*/run.json"))
+    if len(seeds) > 1 and single.is_file():
+        raise SettingsMismatchError(
+            "holds a run of one seed; use another --out for --seeds N", path=single
+        )
+    if len(seeds) == 1 and multi:
+        raise SettingsMismatchError(
+            "holds a --seeds N run (seed-*/ folders); pass --seeds again or use another --out",
+            path=base,
+        )
+    if len(seeds) > 1:
+        atomic_write_json(base / SEEDS_FILE, {"seeds": list(seeds)})
+
+
 def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
@@ -58,18 +82,18 @@ def _is_number(value: Any) -> bool:
 def mean_of(values: Sequence[Any]) -> Any:
     """The element-wise mean of equally shaped score structures (dicts, lists, numbers).
 
-    A number is averaged (None if any seed has None, i.e. the devkit did not evaluate it); a
+    A number is averaged; None in any seed (the devkit did not evaluate it there) gives None; a
     dict keeps the keys every seed has; lists of one length are averaged element by element;
     anything else (names, messages) is the first seed's.
     """
     first = values[0]
+    if any(v is None for v in values):
+        return None  # the devkit did not evaluate it in some seed: no mean
     if all(isinstance(v, Mapping) for v in values):
         keys = [k for k in first if all(k in v for v in values)]
         return {k: mean_of([v[k] for v in values]) for k in keys}
     if all(isinstance(v, list) for v in values) and len({len(v) for v in values}) == 1:
         return [mean_of([v[i] for v in values]) for i in range(len(first))]
-    if any(v is None for v in values) and all(v is None or _is_number(v) for v in values):
-        return None
     if all(_is_number(v) for v in values):
         return math.fsum(float(v) for v in values) / len(values)
     return first
@@ -136,40 +160,51 @@ def spread(values: Sequence[float]) -> dict[str, float | None]:
 
 
 def spread_table(
-    seeds: Sequence[int], numbers: Sequence[str], values: Sequence[Sequence[float]]
+    seeds: Sequence[int],
+    numbers: Sequence[str],
+    values: Sequence[Sequence[float]],
+    on_mean: Sequence[float] | None = None,
 ) -> TableData:
-    """``values[i][j]``: number ``numbers[i]`` of seed ``seeds[j]``."""
+    """``values[i][j]``: number ``numbers[i]`` of seed ``seeds[j]``; ``on_mean[i]``: the number
+    read from the mean scores, as the claims read it (default: the mean of ``values[i]``)."""
     rows = []
-    for label, per_seed in zip(numbers, values):
+    for i, (label, per_seed) in enumerate(zip(numbers, values)):
         s = spread(per_seed)
-        rows.append((label, *(fmt(v) for v in per_seed), fmt(s["mean"]), fmt(s["std"]),
+        mean = s["mean"] if on_mean is None else on_mean[i]
+        rows.append((label, *(fmt(v) for v in per_seed), fmt(mean), fmt(s["std"]),
                      f"{fmt(s['min'])}–{fmt(s['max'])}"))  # fmt: skip
     return TableData(
         key="seed_spread",
-        title=f"The claims' numbers over {len(seeds)} training seeds",
+        title=f"The claims' numbers over {len(seeds)} seeds",
         columns=("number", *(f"seed {s}" for s in seeds), "mean", "std", "min–max"),
         rows=tuple(rows),
-        caption="moderate, R40, percent, held-out validation frames; only the seed differs "
+        caption="percent, held-out validation frames; AP: moderate, R40; CP: IoU 0.5 in 3D and "
+        "2D; mean: read from the mean scores as the claims read it; only the seed differs "
         "between columns (training and calibration-noise draws; same data, same frames); "
         "std with n - 1",
     )
 
 
-def seed_verdict_table(seeds: Sequence[int], per_seed: Sequence[Sequence[Verdict]]) -> TableData:
-    """PASS / FAIL of every claim and floor in every seed."""
-    keys = [v.key for v in per_seed[0]]
+def _by_key(per_seed: Sequence[Sequence[Verdict]]) -> list[dict[str, Verdict]]:
+    return [{v.key: v for v in verdicts} for verdicts in per_seed]
+
+
+def seed_verdict_table(
+    seeds: Sequence[int], keys: Sequence[Verdict], per_seed: Sequence[Sequence[Verdict]]
+) -> TableData:
+    """PASS / FAIL of every claim and floor of ``keys`` in every seed ("-": not in that seed's
+    report)."""
+    lookup = _by_key(per_seed)
     rows = []
-    for i, key in enumerate(keys):
-        labels = [verdicts[i].label for verdicts in per_seed]
-        rows.append(
-            (f"{per_seed[0][i].kind}: {key}", *labels, f"{labels.count('PASS')}/{len(seeds)}")
-        )
+    for claim in keys:
+        labels = [v[claim.key].label if claim.key in v else "-" for v in lookup]
+        rows.append((f"{claim.kind}: {claim.key}", *labels, f"{labels.count('PASS')}/{len(seeds)}"))
     return TableData(
         key="seed_verdicts",
         title="Every seed's verdicts",
         columns=("claim / floor", *(f"seed {s}" for s in seeds), "holds"),
         rows=tuple(rows),
-        caption="each seed's own run judged alone (its report.md in seed-<S>/)",
+        caption="each seed's own run judged alone, as its report.md in seed-<S>/ says",
     )
 
 
@@ -177,9 +212,12 @@ def mean_verdicts(
     seeds: Sequence[int], on_mean: Sequence[Verdict], per_seed: Sequence[Sequence[Verdict]]
 ) -> list[Verdict]:
     """The claims judged on the mean scores, each saying in which seeds it holds alone."""
+    lookup = _by_key(per_seed)
     out = []
-    for i, verdict in enumerate(on_mean):
-        failing = [s for s, verdicts in zip(seeds, per_seed) if not verdicts[i].passed]
+    for verdict in on_mean:
+        failing = [
+            s for s, v in zip(seeds, lookup) if not (verdict.key in v and v[verdict.key].passed)
+        ]
         held = len(seeds) - len(failing)
         note = f"holds in {held} of {len(seeds)} seeds" + (
             f" (fails in seed {', '.join(map(str, failing))})" if failing else ""
@@ -187,11 +225,17 @@ def mean_verdicts(
         out.append(
             replace(
                 verdict,
-                statement=f"{verdict.statement} [mean over {len(seeds)} training seeds]",
+                statement=f"{verdict.statement} [mean over {len(seeds)} seeds]",
                 numbers=f"{verdict.numbers}; {note}",
             )
         )
     return out
+
+
+def _reported_verdicts(run: BenchmarkRun) -> list[Verdict]:
+    """The verdicts the run's own report.json states."""
+    report = json.loads((run.root / "report.json").read_text(encoding="utf-8"))
+    return [Verdict.from_dict(c) for c in report["claims"]]
 
 
 def summarize_seeds(
@@ -205,21 +249,20 @@ def summarize_seeds(
     # the ceilings project the ground truth through each seed's noise draws: averaged like scores
     per_seed_ceilings = [run.load_ceilings() for run in runs]
     ceilings = None if None in per_seed_ceilings else mean_of(per_seed_ceilings)
-    per_seed_verdicts = [
-        run_verdicts(run.plan, s, ceilings=c)
-        for run, s, c in zip(runs, per_seed_scores, per_seed_ceilings)
-    ]
+    per_seed_verdicts = [_reported_verdicts(run) for run in runs]
     mean = mean_scores(per_seed_scores)
-    tag = f" — mean over {len(seeds)} training seeds ({', '.join(map(str, seeds))})"
+    tag = f" — mean over {len(seeds)} seeds ({', '.join(map(str, seeds))})"
     tables = [replace(t, title=t.title + tag) for t in run_tables(plan, mean, ceilings=ceilings)]
     numbers = claim_numbers(plan.settings.dataset)
     values = [[get(s) for s in per_seed_scores] for _label, get in numbers]
+    on_mean = run_verdicts(plan, mean, ceilings=ceilings)
     tables += [
-        spread_table(seeds, [label for label, _get in numbers], values),
-        seed_verdict_table(seeds, per_seed_verdicts),
+        spread_table(
+            seeds, [label for label, _g in numbers], values, [g(mean) for _l, g in numbers]
+        ),
+        seed_verdict_table(seeds, on_mean, per_seed_verdicts),
     ]
-    verdicts = mean_verdicts(seeds, run_verdicts(plan, mean, ceilings=ceilings), per_seed_verdicts)
-    return tables, verdicts, mean
+    return tables, mean_verdicts(seeds, on_mean, per_seed_verdicts), mean
 
 
 def write_seed_summary(
@@ -230,7 +273,7 @@ def write_seed_summary(
     seeds = [run.plan.settings.seed for run in runs]
     s = runs[0].plan.settings
     lines = [
-        f"# cod run — {s.detector} on {s.dataset}, {len(seeds)} training seeds",
+        f"# cod run — {s.detector} on {s.dataset}, {len(seeds)} seeds",
         "",
         *([f"> **{QUICK_BANNER}**", ""] if s.quick else []),
         "Every model was trained once per seed (the seed also draws the calibration noise); the "
@@ -260,6 +303,9 @@ def write_seed_summary(
         root / "report.json",
         {
             "seeds": seeds,
+            "benchmark": not s.quick,
+            "note": QUICK_BANNER if s.quick else None,
+            "plan": runs[0].plan.to_dict(),
             "claims": [v.to_dict() for v in verdicts],
             "tables": {t.key: t.to_dict() for t in tables},
             "mean_scores": mean,
@@ -273,6 +319,8 @@ def write_seed_summary(
 _STAGES = ("data", "train", "predict", "evaluate", "report")
 
 __all__ = [
+    "SEEDS_FILE",
+    "check_seed_layout",
     "claim_numbers",
     "mean_of",
     "mean_scores",

@@ -145,7 +145,7 @@ def train_side_by_side(runs: Sequence[BenchmarkRun]) -> None:
         with JobProgress({job.name: logs[job.name] for job in ordered}) as progress:
             run_jobs(
                 ordered,
-                workdir=todo[0].root.parent / ".train-pool",
+                workdir=Path(os.path.commonpath([r.root.parent for r in todo])) / ".train-pool",
                 parallel=parallel_slots(todo[0].plan),
                 on_poll=progress.update,
             )

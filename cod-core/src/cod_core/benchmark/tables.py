@@ -179,6 +179,11 @@ def cp_table(plan: RunPlan, scores: Mapping[str, Mapping[str, Any]]) -> TableDat
     )
 
 
+def _count(value: float) -> str:
+    """An object count; a mean over seeds (``cod run --seeds N``) keeps one decimal."""
+    return str(int(value)) if float(value).is_integer() else f"{value:.1f}"
+
+
 def cp_counts_table(plan: RunPlan, scores: Mapping[str, Mapping[str, Any]]) -> TableData:
     """The counts behind CP, noise-free and under paper noise: consistent detections (TCD),
     3D matches and ground-truth objects per class — whether a method loses an object in its 3D
@@ -189,7 +194,7 @@ def cp_counts_table(plan: RunPlan, scores: Mapping[str, Mapping[str, Any]]) -> T
         for prefix, label in cp_methods(plan):
             counts = scores[f"{prefix}-{noise}"]["cp"]["cp"]
             cells = [
-                f"{counts[c]['tcd']}/{counts[c]['matched_3d']}/{counts[c]['gt']}"
+                "/".join(_count(counts[c][k]) for k in ("tcd", "matched_3d", "gt"))
                 for c in CLASS_NAMES
             ]
             body.append((NOISE_TITLES[noise], label, *cells))

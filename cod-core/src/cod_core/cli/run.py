@@ -72,7 +72,7 @@ def _summarize_seeds(seed_runs, out: Path, console):
     from cod_core.benchmark.seed_summary import write_seed_summary
 
     tables, verdicts, mean, paths = write_seed_summary(out, seed_runs)
-    console.print(f"[bold]mean over {len(seed_runs)} training seeds[/bold]")
+    console.print(f"[bold]mean over {len(seed_runs)} seeds[/bold]")
     print_results(console, seed_runs[0].plan, tables, verdicts)
     return mean, paths
 
@@ -129,7 +129,7 @@ def _summarize_seeds(seed_runs, out: Path, console):
     type=click.IntRange(min=1),
     default=1,
     show_default=True,
-    help="train every model under N training seeds (--seed, --seed+1, …; one run each in "
+    help="run the benchmark under N seeds (--seed, --seed+1, …; one run each in "
     "<out>/seed-S/) and judge the claims on their mean; N times the training time",
 )
 @click.option(
@@ -180,7 +180,7 @@ def run(
     base_out = out or default_out(
         detector, dataset=dataset, preset=preset, quick=quick, data_seed=data_seed
     )
-    from cod_core.benchmark.seed_summary import seed_folder, training_seeds
+    from cod_core.benchmark.seed_summary import check_seed_layout, seed_folder, training_seeds
 
     seed_list = training_seeds(seed, seeds)
     per_detector = {}  # name -> [(run, outputs)] per seed
@@ -188,6 +188,7 @@ def run(
         runs = []
         for name in detectors:
             detector_out = base_out / name if detector == "all" else base_out
+            check_seed_layout(detector_out, seed_list)
             for one_seed in seed_list:
                 settings = RunSettings(
                     detector=name,
