@@ -285,17 +285,20 @@ def write_seed_summary(
     ]
     lines += [f"- **{v.label}** ({v.kind}) {v.statement}: {v.numbers}" for v in verdicts]
     lines += ["", "## Tables", ""] + [t.to_markdown() for t in tables]
-    lines += ["## Per seed", "", "| seed | report | " + " | ".join(_STAGES) + " |",
-              "|---|---|" + "---:|" * len(_STAGES)]  # fmt: skip
+    lines += ["## Per seed", "", "| seed | report | " + " | ".join(_STAGES) + " | trained |",
+              "|---|---|" + "---:|" * len(_STAGES) + "---|"]  # fmt: skip
     for run in runs:
         timings = run.dir.stage_seconds()
         cells = [f"{timings[k]:.0f} s" if k in timings else "-" for k in _STAGES]
+        pooled = (run.dir.read_marker("train") or {}).get("pooled_with") or []
+        how = f"in one pool with {', '.join(pooled)}" if len(pooled) > 1 else "on its own"
         lines.append(
-            f"| {run.plan.settings.seed} | `{run.root / 'report.md'}` | " + " | ".join(cells) + " |"
+            f"| {run.plan.settings.seed} | `{run.root / 'report.md'}` | "
+            + " | ".join(cells)
+            + f" | {how} |"
         )
-    lines += ["", "The train stage trains every seed's models as one pool; its time is the pool's. "
-              "Each seed's report.md also has its plots, gallery and branch-weight table.",
-              "", "## Package versions", ""]  # fmt: skip
+    lines += ["", "A train stage run as one pool has the pool's time. Each seed's report.md also "
+              "has its plots, gallery and branch-weight table.", "", "## Package versions", ""]  # fmt: skip
     versions = package_versions()
     lines += [f"- {name} {ver}" for name, ver in versions.items()]
     md = atomic_write_text(root / "report.md", "\n".join(lines) + "\n")
