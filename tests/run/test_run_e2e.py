@@ -113,6 +113,7 @@ def test_micro_run_writes_every_artefact(micro_run, tmp_path):
         assert table["title"].split(" — ")[0] in result.output
     assert len(re.findall(r"\[(PASS|FAIL)\]", result.output)) == len(claims)
     assert str(out / "report.md") in result.output
+    assert "--seeds N judges them on the mean" in result.output  # one seed says what it is
 
     # a second call finds every stage done and prints the same tables
     again = micro_run("--detector", "pointpillars", "--out", str(out))

@@ -233,6 +233,7 @@ def test_micro_run_under_two_seeds(micro_run, tmp_path):
     assert "NOT the benchmark" in markdown and "## Per seed" in markdown
     assert markdown.count("in one pool with pointpillars-seed0, pointpillars-seed1") == 2
     assert "mean over 2 seeds" in result.output
+    assert "one seed:" not in result.output
     assert str(out / "report.md") in result.output
 
     # a second call finds both runs done and trains nothing

@@ -251,3 +251,8 @@ def run(
                 label = name + (f", seed {one.plan.settings.seed}" if len(finished) > 1 else "")
                 console.print(f"[bold]{label}[/bold]")
             _print_paths(outputs, console)
+    if seeds == 1:
+        console.print(
+            "[dim]one seed: its verdicts move with the seed; --seeds N judges them on the mean of "
+            "N seeds and shows the spread[/dim]"
+        )
