@@ -145,9 +145,49 @@ def test_claim_numbers_read_what_the_claims_read():
     assert numbers["noise-free: projection Bbox AP Car"] == 70.0
     assert numbers["COD 3D AP Car (IoU 0.5)"] == 74.0
     assert numbers["detector alone 3D AP Car (IoU 0.5)"] == 76.5
-    assert len(numbers) == 6 + 2 * len(CLASS_NAMES)
+    # each rule's margin, >= 0 where it holds
+    assert numbers["margin: paper noise, COD - 1.5 x projection Bbox AP Car"] == 15.0
+    assert numbers["margin: paper noise, COD - matching CP Cyclist"] == 10.0
+    assert numbers["margin: noise-free, COD - projection Bbox AP Car + 10"] == 2.0
+    assert numbers["margin: COD - alone 3D AP Car + 3"] == 0.5
+    assert numbers["margin: floor, COD Bbox AP Car - 60"] == 2.0
+    assert numbers["margin: floor, COD 3D AP Car - 70"] == 4.0
+    assert len(numbers) == 6 + 2 * len(CLASS_NAMES) + 5 + len(CLASS_NAMES)
     dair = {label for label, _get in claim_numbers("dair-v2x-i")}
     assert "projection Bbox AP Car" in dair and f"matching CP {CLASS_NAMES[0]}" in dair
+
+
+@pytest.mark.parametrize(
+    "cod_paper, proj_paper, cp_cod, cp_match, cod_clean, proj_clean, cod3d, alone3d",
+    [
+        (60.0, 40.0, 50.0, 49.9, 62.0, 71.9, 74.0, 76.9),  # every rule holds, narrowly
+        (60.0, 40.1, 50.0, 50.1, 59.9, 70.0, 69.9, 73.0),  # every rule fails, narrowly
+        (45.0, 30.0, 20.0, 20.0, 60.0, 70.0, 70.0, 73.0),  # every rule on its boundary
+    ],
+)
+def test_a_margin_is_negative_exactly_where_its_claim_fails(
+    cod_paper, proj_paper, cp_cod, cp_match, cod_clean, proj_clean, cod3d, alone3d
+):
+    scores = _run_scores(
+        **{
+            "cod-paper": _prediction(cod_paper, 0.0, cp_cod),
+            "projection-paper": _prediction(proj_paper, 0.0, 0.0),
+            "matching-paper": _prediction(0.0, 0.0, cp_match),
+            "cod-none": _prediction(cod_clean, cod3d, 0.0),
+            "projection-none": _prediction(proj_clean, alone3d, 0.0),
+        }
+    )
+    margins = [get(scores) for label, get in claim_numbers("kitti") if label.startswith("margin")]
+    ratio, *cp, clean, joint, floor_bbox, floor_3d = margins
+    held = {v.key: v.passed for v in kitti_verdicts(scores)}
+    assert held == {
+        "noisy_bbox_ratio": ratio >= -1e-9,
+        "noisy_cp": min(cp) >= 0,
+        "clean_bbox_gap": clean >= -1e-9,
+        "joint_3d_gap": joint >= -1e-9,
+        "floor_bbox": floor_bbox >= 0,
+        "floor_3d": floor_3d >= 0,
+    }
 
 
 def test_the_claims_are_judged_on_the_mean_and_name_the_seeds_that_fail():

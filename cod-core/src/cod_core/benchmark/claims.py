@@ -14,6 +14,14 @@ from typing import Any
 from cod_core.benchmark.plan import CLASS_NAMES, RunPlan
 from cod_core.benchmark.scoring import ap_value, cp_value
 
+#: the rules' numbers (percent points or ratios), read also by the seed summary's margin rows
+NOISY_BBOX_RATIO = 1.5  # under paper noise, COD's Car Bbox AP >= this x projection's
+CLEAN_BBOX_ALLOWANCE = 10.0  # noise-free, COD's Car Bbox AP >= projection's - this
+JOINT_3D_ALLOWANCE = 3.0  # COD's Car 3D AP >= the detector alone's - this
+FLOOR_BBOX = 60.0  # COD's noise-free Car Bbox AP
+FLOOR_3D = 70.0  # COD's Car 3D AP (IoU 0.5)
+DAIR_COLLAPSE_RATIO = 2.0  # on DAIR-V2X-I, COD's Car Bbox AP >= this x projection's
+
 
 @dataclass(frozen=True, kw_only=True)
 class Verdict:
@@ -75,7 +83,7 @@ def kitti_verdicts(scores: Mapping[str, Mapping[str, Any]]) -> list[Verdict]:
             f"(x{cod_noisy / proj_noisy:.2f})"
             if proj_noisy > 0
             else f"COD {cod_noisy:.1f} vs projection {proj_noisy:.1f}",
-            passed=cod_noisy >= 1.5 * proj_noisy and cod_noisy > 0,
+            passed=cod_noisy >= NOISY_BBOX_RATIO * proj_noisy and cod_noisy > 0,
         )
     )
     cp_cod = {c: cp_value(scores["cod-paper"], c) for c in CLASS_NAMES}
@@ -96,7 +104,7 @@ def kitti_verdicts(scores: Mapping[str, Mapping[str, Any]]) -> list[Verdict]:
             kind="claim",
             statement="noise-free, COD's Bbox AP (Car, moderate, IoU 0.7) within 10 points of projection's",
             numbers=f"COD {cod_clean:.1f} vs projection {proj_clean:.1f} ({cod_clean - proj_clean:+.1f})",
-            passed=cod_clean >= proj_clean - 10.0,
+            passed=cod_clean >= proj_clean - CLEAN_BBOX_ALLOWANCE,
         )
     )
     cod3d, alone3d = _ap3d_car(scores["cod-none"]), _ap3d_car(scores["projection-none"])
@@ -111,7 +119,7 @@ def kitti_verdicts(scores: Mapping[str, Mapping[str, Any]]) -> list[Verdict]:
             kind="claim",
             statement="COD's 3D AP (Car, moderate, IoU 0.5) within 3 points of the detector trained alone",
             numbers=f"COD {cod3d:.1f} vs alone {alone3d:.1f} ({cod3d - alone3d:+.1f}){branch}",
-            passed=cod3d >= alone3d - 3.0,
+            passed=cod3d >= alone3d - JOINT_3D_ALLOWANCE,
         )
     )
     out.append(
@@ -120,7 +128,7 @@ def kitti_verdicts(scores: Mapping[str, Mapping[str, Any]]) -> list[Verdict]:
             kind="floor",
             statement="COD's noise-free Bbox AP (Car, moderate, IoU 0.7) >= 60",
             numbers=f"{cod_clean:.1f}",
-            passed=cod_clean >= 60.0,
+            passed=cod_clean >= FLOOR_BBOX,
         )
     )
     out.append(
@@ -129,7 +137,7 @@ def kitti_verdicts(scores: Mapping[str, Mapping[str, Any]]) -> list[Verdict]:
             kind="floor",
             statement="COD's 3D AP (Car, moderate, IoU 0.5) >= 70",
             numbers=f"{cod3d:.1f}",
-            passed=cod3d >= 70.0,
+            passed=cod3d >= FLOOR_3D,
         )
     )
     return out
@@ -164,7 +172,7 @@ def dair_verdicts(
             statement="on DAIR-V2X-I (calibration with a fixed error), COD's Bbox AP "
             "(Car, moderate, IoU 0.7) >= 2x projection's",
             numbers=f"COD {cod:.1f} vs projection {proj:.1f}{_ceiling_note(ceilings)}",
-            passed=cod >= 2.0 * proj and cod > 0,
+            passed=cod >= DAIR_COLLAPSE_RATIO * proj and cod > 0,
         ),
         Verdict(
             key="dair_cp",

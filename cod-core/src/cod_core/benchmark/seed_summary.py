@@ -27,7 +27,16 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from cod_core.benchmark.claims import Verdict, run_verdicts
+from cod_core.benchmark.claims import (
+    CLEAN_BBOX_ALLOWANCE,
+    DAIR_COLLAPSE_RATIO,
+    FLOOR_3D,
+    FLOOR_BBOX,
+    JOINT_3D_ALLOWANCE,
+    NOISY_BBOX_RATIO,
+    Verdict,
+    run_verdicts,
+)
 from cod_core.benchmark.plan import CLASS_NAMES
 from cod_core.benchmark.report import QUICK_BANNER, package_versions
 from cod_core.benchmark.run_directory import atomic_write_json, atomic_write_text
@@ -120,31 +129,61 @@ def _cp(prediction: str, class_name: str) -> Callable[[Scores], float]:
     return lambda s: cp_value(s[prediction], class_name)
 
 
+def _minus(a: Callable[[Scores], float], b: Callable[[Scores], float], *, times: float = 1.0,
+           plus: float = 0.0) -> Callable[[Scores], float]:  # fmt: skip
+    return lambda s: a(s) - times * b(s) + plus
+
+
+def _floor(a: Callable[[Scores], float], floor: float) -> Callable[[Scores], float]:
+    return lambda s: a(s) - floor
+
+
 def claim_numbers(dataset: str) -> list[ClaimNumber]:
     """The numbers the claims and floors of ``dataset`` are judged on (Car moderate; Bbox AP at
-    IoU 0.7, 3D AP at IoU 0.5; CP per class), in the order the claims read them."""
+    IoU 0.7, 3D AP at IoU 0.5; CP per class), in the order the claims read them, then each rule's
+    margin: ``>= 0`` where it holds (a ratio rule as ``COD - ratio x projection``), so the margin's
+    spread over seeds says whether one seed's verdict can flip."""
     if dataset == "dair-v2x-i":
-        out: list[ClaimNumber] = [
-            ("COD Bbox AP Car", _bbox("cod-none")),
-            ("projection Bbox AP Car", _bbox("projection-none")),
-        ]
+        cod, proj = _bbox("cod-none"), _bbox("projection-none")
+        out: list[ClaimNumber] = [("COD Bbox AP Car", cod), ("projection Bbox AP Car", proj)]
         for c in CLASS_NAMES:
             out += [(f"COD CP {c}", _cp("cod-none", c)),
                     (f"matching CP {c}", _cp("matching-none", c))]  # fmt: skip
+        out.append(
+            (f"margin: COD - {DAIR_COLLAPSE_RATIO:g} x projection Bbox AP Car",
+             _minus(cod, proj, times=DAIR_COLLAPSE_RATIO))
+        )  # fmt: skip
+        out += [(f"margin: COD - matching CP {c}",
+                 _minus(_cp("cod-none", c), _cp("matching-none", c))) for c in CLASS_NAMES]  # fmt: skip
         return out
+    noisy_cod, noisy_proj = _bbox("cod-paper"), _bbox("projection-paper")
     out = [
-        ("paper noise: COD Bbox AP Car", _bbox("cod-paper")),
-        ("paper noise: projection Bbox AP Car", _bbox("projection-paper")),
+        ("paper noise: COD Bbox AP Car", noisy_cod),
+        ("paper noise: projection Bbox AP Car", noisy_proj),
     ]
     for c in CLASS_NAMES:
         out += [(f"paper noise: COD CP {c}", _cp("cod-paper", c)),
                 (f"paper noise: matching CP {c}", _cp("matching-paper", c))]  # fmt: skip
+    clean_cod, clean_proj = _bbox("cod-none"), _bbox("projection-none")
+    cod3d, alone3d = _ap3d("cod-none"), _ap3d("projection-none")
     out += [
-        ("noise-free: COD Bbox AP Car", _bbox("cod-none")),
-        ("noise-free: projection Bbox AP Car", _bbox("projection-none")),
-        ("COD 3D AP Car (IoU 0.5)", _ap3d("cod-none")),
-        ("detector alone 3D AP Car (IoU 0.5)", _ap3d("projection-none")),
-    ]
+        ("noise-free: COD Bbox AP Car", clean_cod),
+        ("noise-free: projection Bbox AP Car", clean_proj),
+        ("COD 3D AP Car (IoU 0.5)", cod3d),
+        ("detector alone 3D AP Car (IoU 0.5)", alone3d),
+        (f"margin: paper noise, COD - {NOISY_BBOX_RATIO:g} x projection Bbox AP Car",
+         _minus(noisy_cod, noisy_proj, times=NOISY_BBOX_RATIO)),
+    ]  # fmt: skip
+    out += [(f"margin: paper noise, COD - matching CP {c}",
+             _minus(_cp("cod-paper", c), _cp("matching-paper", c))) for c in CLASS_NAMES]  # fmt: skip
+    out += [
+        (f"margin: noise-free, COD - projection Bbox AP Car + {CLEAN_BBOX_ALLOWANCE:g}",
+         _minus(clean_cod, clean_proj, plus=CLEAN_BBOX_ALLOWANCE)),
+        (f"margin: COD - alone 3D AP Car + {JOINT_3D_ALLOWANCE:g}",
+         _minus(cod3d, alone3d, plus=JOINT_3D_ALLOWANCE)),
+        (f"margin: floor, COD Bbox AP Car - {FLOOR_BBOX:g}", _floor(clean_cod, FLOOR_BBOX)),
+        (f"margin: floor, COD 3D AP Car - {FLOOR_3D:g}", _floor(cod3d, FLOOR_3D)),
+    ]  # fmt: skip
     return out
 
 
