@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import pytest
 
 from cod_core.benchmark import plan as plan_module
+
+# the tests import their shared helpers (hand_scores) from this folder
+sys.path.insert(0, str(Path(__file__).parent))
 
 MICRO = plan_module.Budget(
     train_frames=4,

@@ -2,36 +2,11 @@
 
 from __future__ import annotations
 
+from hand_scores import prediction as _scores
+from hand_scores import run_scores as _run
+
 from cod_core.benchmark.claims import dair_verdicts, kitti_verdicts
-from cod_core.benchmark.plan import CLASS_NAMES, NOISE_SETTINGS
-
-
-def _scores(bbox_car: float, ap3d_car: float, cp: float) -> dict:
-    """A PredictionScores.to_dict()-shaped dict: Car moderate Bbox (strict) and 3D (loose)."""
-
-    def kitti(bbox, ap3d):
-        per_class = {
-            c: {"bbox": {"R40": [0.0, bbox if c == "Car" else 0.0, 0.0]},
-                "3d": {"R40": [0.0, ap3d if c == "Car" else 0.0, 0.0]}}
-            for c in CLASS_NAMES
-        }  # fmt: skip
-        return {"kitti": per_class, "mAP": {}}
-
-    return {
-        "kitti_strict": kitti(bbox_car, -1.0),
-        "kitti_loose": kitti(-1.0, ap3d_car),
-        "cp": {"cp": {c: {"cp": cp} for c in CLASS_NAMES}},
-    }
-
-
-def _run(**by_prediction) -> dict:
-    base = {
-        f"{m}-{n}": _scores(0.0, 0.0, 0.0)
-        for m in ("cod", "projection", "matching")
-        for n in NOISE_SETTINGS
-    }
-    base.update(by_prediction)
-    return base
+from cod_core.benchmark.plan import CLASS_NAMES
 
 
 def _verdicts(scores) -> dict:

@@ -8,10 +8,12 @@ import re
 
 import pytest
 import torch
+from hand_scores import prediction as _prediction
+from hand_scores import run_scores as _run_scores
 
 from cod_core.benchmark.claims import Verdict, kitti_verdicts
 from cod_core.benchmark.combined import write_combined_report
-from cod_core.benchmark.plan import CLASS_NAMES, NOISE_SETTINGS, RunSettings, make_plan
+from cod_core.benchmark.plan import CLASS_NAMES, RunSettings, make_plan
 from cod_core.benchmark.scoring import ap_value, cp_value
 from cod_core.benchmark.seed_summary import (
     SEEDS_FILE,
@@ -26,34 +28,6 @@ from cod_core.benchmark.seed_summary import (
 )
 from cod_core.benchmark.side_by_side import run_labels
 from cod_core.benchmark.stages import BenchmarkRun, SettingsMismatchError
-
-
-def _prediction(bbox: float, ap3d: float, cp: float) -> dict:
-    """A PredictionScores.to_dict()-shaped dict with Car moderate Bbox (strict), 3D (loose), CP."""
-
-    def kitti(metric, value):
-        per_class = {
-            c: {m: {"R40": [0.0, value if (m == metric and c == "Car") else 0.0, 0.0]}
-                for m in ("bbox", "3d")}
-            for c in CLASS_NAMES
-        }  # fmt: skip
-        return {"kitti": per_class, "mAP": {}, "settings": {"frames": 2}}
-
-    return {
-        "kitti_strict": kitti("bbox", bbox),
-        "kitti_loose": kitti("3d", ap3d),
-        "cp": {"cp": {c: {"cp": cp, "tp": 3} for c in CLASS_NAMES}},
-    }
-
-
-def _run_scores(**by_prediction) -> dict:
-    scores = {
-        f"{m}-{n}": _prediction(0.0, 0.0, 0.0)
-        for m in ("cod", "projection", "matching")
-        for n in NOISE_SETTINGS
-    }
-    scores.update(by_prediction)
-    return scores
 
 
 def test_training_seeds_count_up_from_the_first():
