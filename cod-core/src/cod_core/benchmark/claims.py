@@ -52,11 +52,13 @@ class Verdict:
         )
 
 
-def _bbox_car(scores: Mapping[str, Any]) -> float:
+def car_bbox_ap(scores: Mapping[str, Any]) -> float:
+    """Car moderate Bbox AP R40 at IoU 0.7 (0.0 where not evaluated), as every rule reads it."""
     return ap_value(scores, "Car", "bbox") or 0.0
 
 
-def _ap3d_car(scores: Mapping[str, Any]) -> float:
+def car_3d_ap(scores: Mapping[str, Any]) -> float:
+    """Car moderate 3D AP R40 at IoU 0.5 (0.0 where not evaluated), as every rule reads it."""
     return ap_value(scores, "Car", "3d", overlaps="loose") or 0.0
 
 
@@ -73,7 +75,10 @@ def _cp_numbers(cod: Mapping[str, float], matching: Mapping[str, float]) -> str:
 def kitti_verdicts(scores: Mapping[str, Mapping[str, Any]]) -> list[Verdict]:
     """The four claims and two floors of the synthetic KITTI-format benchmark."""
     out = []
-    cod_noisy, proj_noisy = _bbox_car(scores["cod-paper"]), _bbox_car(scores["projection-paper"])
+    cod_noisy, proj_noisy = (
+        car_bbox_ap(scores["cod-paper"]),
+        car_bbox_ap(scores["projection-paper"]),
+    )
     out.append(
         Verdict(
             key="noisy_bbox_ratio",
@@ -97,7 +102,7 @@ def kitti_verdicts(scores: Mapping[str, Mapping[str, Any]]) -> list[Verdict]:
             passed=all(cp_cod[c] >= cp_match[c] for c in CLASS_NAMES),
         )
     )
-    cod_clean, proj_clean = _bbox_car(scores["cod-none"]), _bbox_car(scores["projection-none"])
+    cod_clean, proj_clean = car_bbox_ap(scores["cod-none"]), car_bbox_ap(scores["projection-none"])
     out.append(
         Verdict(
             key="clean_bbox_gap",
@@ -107,9 +112,9 @@ def kitti_verdicts(scores: Mapping[str, Mapping[str, Any]]) -> list[Verdict]:
             passed=cod_clean >= proj_clean - CLEAN_BBOX_ALLOWANCE,
         )
     )
-    cod3d, alone3d = _ap3d_car(scores["cod-none"]), _ap3d_car(scores["projection-none"])
+    cod3d, alone3d = car_3d_ap(scores["cod-none"]), car_3d_ap(scores["projection-none"])
     branch = (
-        f"; COD's 3D branch alone (raw detections, its own scores) {_ap3d_car(scores['cod3d-none']):.1f}"
+        f"; COD's 3D branch alone (raw detections, its own scores) {car_3d_ap(scores['cod3d-none']):.1f}"
         if "cod3d-none" in scores
         else ""
     )
@@ -162,7 +167,7 @@ def dair_verdicts(
     "Collapses while COD's does not" is judged as: COD's Bbox AP >= 2x projection's. The
     projection ceiling (ground truth projected, when measured) is printed beside it: it tells
     whether the data's calibration error alone can collapse projection."""
-    cod, proj = _bbox_car(scores["cod-none"]), _bbox_car(scores["projection-none"])
+    cod, proj = car_bbox_ap(scores["cod-none"]), car_bbox_ap(scores["projection-none"])
     cp_cod = {c: cp_value(scores["cod-none"], c) for c in CLASS_NAMES}
     cp_match = {c: cp_value(scores["matching-none"], c) for c in CLASS_NAMES}
     return [

@@ -35,12 +35,14 @@ from cod_core.benchmark.claims import (
     JOINT_3D_ALLOWANCE,
     NOISY_BBOX_RATIO,
     Verdict,
+    car_3d_ap,
+    car_bbox_ap,
     run_verdicts,
 )
 from cod_core.benchmark.plan import CLASS_NAMES
 from cod_core.benchmark.report import QUICK_BANNER, package_versions
 from cod_core.benchmark.run_directory import atomic_write_json, atomic_write_text
-from cod_core.benchmark.scoring import ap_value, cp_value
+from cod_core.benchmark.scoring import cp_value
 from cod_core.benchmark.stages import SettingsMismatchError
 from cod_core.benchmark.tables import TableData, fmt, run_tables
 
@@ -118,11 +120,11 @@ ClaimNumber = tuple[str, Callable[[Scores], float]]
 
 
 def _bbox(prediction: str) -> Callable[[Scores], float]:
-    return lambda s: ap_value(s[prediction], "Car", "bbox") or 0.0
+    return lambda s: car_bbox_ap(s[prediction])
 
 
 def _ap3d(prediction: str) -> Callable[[Scores], float]:
-    return lambda s: ap_value(s[prediction], "Car", "3d", overlaps="loose") or 0.0
+    return lambda s: car_3d_ap(s[prediction])
 
 
 def _cp(prediction: str, class_name: str) -> Callable[[Scores], float]:

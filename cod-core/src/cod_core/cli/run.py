@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import click
@@ -185,26 +186,27 @@ def run(
     seed_list = training_seeds(seed, seeds)
     per_detector = {}  # name -> [(run, outputs)] per seed
     try:
+        # each detector's folder: its run, or its seeds' runs and their summary
+        detector_outs = {n: base_out / n if detector == "all" else base_out for n in detectors}
         runs = []
-        for name in detectors:
-            detector_out = base_out / name if detector == "all" else base_out
+        for name, detector_out in detector_outs.items():
             check_seed_layout(detector_out, seed_list)
+            settings = RunSettings(
+                detector=name,
+                dataset=dataset,
+                data_root=data_root,
+                preset=preset,
+                epochs=epochs,
+                ablation=ablation,
+                devices=devices,
+                quick=quick,
+                shared_image_head=shared_image_head,
+                seed=seed,
+                data_seed=data_seed,
+            )
             for one_seed in seed_list:
-                settings = RunSettings(
-                    detector=name,
-                    dataset=dataset,
-                    data_root=data_root,
-                    preset=preset,
-                    epochs=epochs,
-                    ablation=ablation,
-                    devices=devices,
-                    quick=quick,
-                    shared_image_head=shared_image_head,
-                    seed=one_seed,
-                    data_seed=data_seed,
-                )
                 run_out = seed_folder(detector_out, one_seed) if seeds > 1 else detector_out
-                runs.append(_make_run(settings, run_out, resume))
+                runs.append(_make_run(replace(settings, seed=one_seed), run_out, resume))
         if len(runs) > 1:
             from cod_core.benchmark.side_by_side import train_side_by_side
 
@@ -217,9 +219,8 @@ def run(
         detector_scores, detector_reports = {}, {}
         for name, finished in per_detector.items():
             if seeds > 1:
-                detector_out = base_out / name if detector == "all" else base_out
                 detector_scores[name], paths = _summarize_seeds(
-                    [r for r, _o in finished], detector_out, console
+                    [r for r, _o in finished], detector_outs[name], console
                 )
                 detector_reports[name] = paths[1]
                 console.print(f"seeds:   {paths[0]}")
