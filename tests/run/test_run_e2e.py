@@ -15,12 +15,14 @@ TABLE_KEYS = (
     "ap3d_strict",
     "bbox",
     "branch_weights",
+    "class_confusion",
     "cp",
     "cp_counts",
     "noise",
     "projection_ceiling",
 )
 COUNTS = re.compile(r"^\d+/\d+/\d+$")
+WHOLE = re.compile(r"^\d+$")
 NUMBER = re.compile(r"^(\d+\.\d|n/a)$")
 SHARE_AND_IOU = re.compile(r"^(\d+\.\d \((0|1)\.\d\d\)|n/a)$")
 COUNT_OR_DIFFERENCE = re.compile(r"^\d+(\.\d+)?(e[-+]\d+)?$")
@@ -31,9 +33,11 @@ def _check_table(table, key):
     assert table["rows"], f"table {key} has no rows"
     for row in table["rows"]:
         assert len(row) == width, f"table {key}: row {row} has {len(row)} cells, not {width}"
-        labels = 2 if key in ("cp", "cp_counts", "noise", "branch_weights") else 1
+        labels = 2 if key in ("cp", "cp_counts", "noise", "branch_weights",
+                              "class_confusion") else 1  # fmt: skip
         pattern = {"projection_ceiling": SHARE_AND_IOU, "cp_counts": COUNTS,
-                   "branch_weights": COUNT_OR_DIFFERENCE}.get(key, NUMBER)  # fmt: skip
+                   "branch_weights": COUNT_OR_DIFFERENCE,
+                   "class_confusion": WHOLE}.get(key, NUMBER)  # fmt: skip
         for cell in row[labels:]:
             assert pattern.match(cell), f"table {key}: cell {cell!r} is not a percentage"
     return table
@@ -58,6 +62,17 @@ def test_micro_run_writes_every_artefact(micro_run, tmp_path):
         for cell in row[2:]:
             tcd, matched, gt = (int(v) for v in cell.split("/"))
             assert tcd <= matched <= gt
+    # the class confusion: per method (detector alone, COD) and object class, the objects split
+    # over the detected classes, other and missed; the objects equal the CP counts' objects
+    confusion = tables["class_confusion"]
+    assert [tuple(r[:2]) for r in confusion["rows"]] == [
+        (m, c) for m in ("pointpillars alone", "COD") for c in ("Car", "Ped.", "Cyc.")
+    ]
+    cp_objects = {c: int(cell.split("/")[2]) for c, cell in zip(("Car", "Ped.", "Cyc."),
+                                                                tables["cp_counts"]["rows"][0][2:])}  # fmt: skip
+    for row in confusion["rows"]:
+        *split, objects = (int(v) for v in row[2:])
+        assert sum(split) == objects == cp_objects[row[1]], row
     assert tables["bbox"]["columns"][1:4] == ["Car E", "Car M", "Car H"]
     # the projection ceiling: one row per noise setting (KITTI-format data has no "exact" row)
     assert len(tables["projection_ceiling"]["rows"]) == len(NOISE_SETTINGS)

@@ -1,4 +1,5 @@
-"""Scoring one prediction folder with cod-eval: KITTI AP (strict and loose overlaps) and CP.
+"""Scoring one prediction folder with cod-eval: KITTI AP (strict and loose overlaps), CP and the
+class confusion (:mod:`cod_core.benchmark.class_confusion`).
 
 Strict overlaps are the KITTI benchmark's (Car 0.7 for bbox, BEV and 3D; Pedestrian and Cyclist
 0.5); loose ones keep the bbox overlaps and lower BEV/3D to Car 0.5, Pedestrian/Cyclist 0.25
@@ -30,12 +31,14 @@ class PredictionScores:
     strict: KittiResult
     loose: KittiResult
     cp: CPResult
+    confusion: dict[str, Any]
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "kitti_strict": self.strict.to_dict(),
             "kitti_loose": self.loose.to_dict(),
             "cp": self.cp.to_dict(),
+            "class_confusion": self.confusion,
         }
 
 
@@ -58,7 +61,10 @@ def ground_truth_location(
 def score_prediction(
     *, prediction_dir: Path, gt_dir: Path, split_file: Path | None
 ) -> PredictionScores:
-    """KITTI AP (bbox, BEV, 3D, AOS; strict and loose) and CP (3D IoU 0.5, 2D IoU 0.5)."""
+    """KITTI AP (bbox, BEV, 3D, AOS; strict and loose), CP (3D IoU 0.5, 2D IoU 0.5) and the
+    class confusion (3D IoU 0.25, any class)."""
+    from cod_core.benchmark.class_confusion import class_confusion
+
     loaded = load_kitti_dirs(gt_dir, prediction_dir, split=split_file)
     common = {
         "frames_without_results": len(loaded.missing_results),
@@ -73,7 +79,12 @@ def score_prediction(
     cp = evaluate_cp_frames(
         loaded.gt, loaded.dt, classes=CLASS_NAMES, iou_3d=0.5, iou_2d=0.5, **common
     )
-    return PredictionScores(strict=kitti["strict"], loose=kitti["loose"], cp=cp)
+    return PredictionScores(
+        strict=kitti["strict"],
+        loose=kitti["loose"],
+        cp=cp,
+        confusion=class_confusion(loaded.gt, loaded.dt, classes=CLASS_NAMES),
+    )
 
 
 def ap_value(

@@ -1,7 +1,8 @@
 """The paper's tables from the scores of a run: rich tables for the terminal, Markdown for report.md.
 
 - 3D and 2D accuracy (paper Tables I/II): 3D AP and Bbox AP, easy/moderate/hard, per class and mAP;
-- Consistency Precision (paper Table V): matching vs COD, per noise setting and class;
+- Consistency Precision (paper Table V): matching vs COD, per noise setting and class, the counts
+  behind it, and the class each object's best 3D detection carries (the class confusion);
 - noise robustness (paper Tables III/IV): Bbox AP (moderate) under each calibration noise.
 """
 
@@ -13,6 +14,7 @@ from typing import Any
 
 from rich.table import Table
 
+from cod_core.benchmark.class_confusion import MISSED, OTHER
 from cod_core.benchmark.plan import CLASS_NAMES, NOISE_SETTINGS, NOISE_TITLES, RunPlan
 from cod_core.benchmark.scoring import ap_value, cp_value
 
@@ -207,6 +209,36 @@ def cp_counts_table(plan: RunPlan, scores: Mapping[str, Mapping[str, Any]]) -> T
     )
 
 
+def confusion_table(plan: RunPlan, scores: Mapping[str, Mapping[str, Any]]) -> TableData | None:
+    """Noise-free, for the 3D boxes of the detector alone and of COD: per ground-truth class,
+    the objects whose best detection carries each class, or none (None for scores evaluated
+    before the confusion was)."""
+    rows = [("projection-none", f"{plan.settings.detector} alone")]
+    if plan.settings.ablation:
+        rows.append(("cod_clean-none", "COD, trained without noise"))
+    rows.append(("cod-none", "COD"))
+    if any("class_confusion" not in scores[name] for name, _ in rows):
+        return None
+    columns = ("method", "object", *(f"as {SHORT_CLASS[c]}" for c in CLASS_NAMES),
+               "as other", "missed", "objects")  # fmt: skip
+    body = []
+    for name, label in rows:
+        counts = scores[name]["class_confusion"]["counts"]
+        for c in CLASS_NAMES:
+            row = counts[c]
+            keys = (*CLASS_NAMES, OTHER, MISSED, "objects")
+            body.append((label, SHORT_CLASS[c], *(_count(row[k]) for k in keys)))
+    iou = scores[rows[0][0]]["class_confusion"]["iou_3d"]
+    return TableData(
+        key="class_confusion",
+        title="Class confusion — which class each object's best 3D detection carries",
+        columns=columns,
+        rows=tuple(body),
+        caption=f"best 3D IoU >= {iou:g} with a detection of any class, noise-free; an object "
+        "found but labelled as another class counts as missed in that class's AP and CP",
+    )
+
+
 def noise_table(plan: RunPlan, scores: Mapping[str, Mapping[str, Any]]) -> TableData:
     """Bbox AP (moderate) under every noise setting: projection, COD without / with noise training."""
     columns = ("calibration", "method", *(SHORT_CLASS[c] for c in (*CLASS_NAMES, "mAP")))
@@ -272,8 +304,10 @@ def run_tables(
         *accuracy_tables(plan, scores),
         cp_table(plan, scores),
         cp_counts_table(plan, scores),
+        confusion_table(plan, scores),
         noise_table(plan, scores),
     ]
+    tables = [t for t in tables if t is not None]
     if ceilings:
         tables.append(ceiling_table(ceilings))
     return tables
