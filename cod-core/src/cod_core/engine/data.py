@@ -140,7 +140,9 @@ class FrameOrder(Sampler[int]):
 
     Unlike ``DistributedSampler`` it never repeats frames to even out the shards; with
     ``drop_uneven`` (training) every rank gets the same number of frames so that all ranks step
-    together.
+    together. With ``frame_classes`` (each frame's class indices, ``data.class_balanced``) a
+    shuffled epoch is the class-balanced draw of
+    :func:`~cod_core.engine.class_balance.class_balanced_order` instead of a permutation.
     """
 
     def __init__(
@@ -152,8 +154,12 @@ class FrameOrder(Sampler[int]):
         rank: int = 0,
         world: int = 1,
         drop_uneven: bool = False,
+        frame_classes: Sequence[frozenset[int]] | None = None,
     ) -> None:
+        if frame_classes is not None and len(frame_classes) != n:
+            raise ValueError(f"frame_classes has {len(frame_classes)} entries for {n} frames")
         self.n, self.shuffle, self.seed = n, shuffle, seed
+        self.frame_classes = frame_classes
         self.rank, self.world, self.drop_uneven = rank, world, drop_uneven
         self.epoch = 0
         self.skip = 0
@@ -164,11 +170,16 @@ class FrameOrder(Sampler[int]):
     def indices(self) -> list[int]:
         if self.shuffle:
             generator = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
-            order = torch.randperm(self.n, generator=generator).tolist()
+            if self.frame_classes is not None:
+                from cod_core.engine.class_balance import class_balanced_order
+
+                order = class_balanced_order(self.frame_classes, generator=generator)
+            else:
+                order = torch.randperm(self.n, generator=generator).tolist()
         else:
             order = list(range(self.n))
         if self.drop_uneven:
-            order = order[: self.n - self.n % self.world]
+            order = order[: len(order) - len(order) % self.world]
         return order[self.rank :: self.world][self.skip :]
 
     def __iter__(self) -> Iterator[int]:

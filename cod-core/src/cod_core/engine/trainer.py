@@ -118,9 +118,14 @@ class _Run:
                 raise ConfigError("runtime.sync_bn needs CUDA (torch's SyncBatchNorm is GPU-only)")
             model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
         self.model = model.to(context.device)
+        frame_classes = None
+        if config["data"]["class_balanced"]:
+            from cod_core.engine.class_balance import frame_class_sets
+
+            frame_classes = frame_class_sets(self.train_frames)
         self.order = FrameOrder(len(self.train_frames), shuffle=True, seed=int(config["seed"]),
                                 rank=context.rank, world=context.world,
-                                drop_uneven=True)  # fmt: skip
+                                drop_uneven=True, frame_classes=frame_classes)  # fmt: skip
         self.order.set_epoch(0)
         self.batch_size = int(opt["batch_size"])
         self.steps_per_epoch = max(1, math.ceil(len(self.order) / self.batch_size))
