@@ -3,7 +3,7 @@ own loop (the loader in the main process, one thread, as ``cod run`` trains on a
 
     python benchmarks/profile_train_step.py --root DATA [--kind cod|lidar|image]
         [--detector pillarnet] [--steps 30] [--top 25]
-        [--no-profile]
+        [--no-profile] [--set KEY=VALUE ...]
 
 DATA is a synthetic KITTI-format folder (``cod data synth``, or one ``cod run`` cached).
 Prints the seconds per step and the functions with the most cumulative and own time.
@@ -26,6 +26,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=30)
     parser.add_argument("--top", type=int, default=25)
     parser.add_argument("--no-profile", action="store_true", help="only time the steps")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a run-config override, e.g. data.class_balanced=true")  # fmt: skip
     args = parser.parse_args()
 
     from pathlib import Path
@@ -49,6 +51,7 @@ def main() -> None:
         "runtime.threads=1",
         "runtime.num_workers=0",
         "data.cache_frames=true",  # as cod run trains
+        *args.set,
     ]
     config = load_run_config("tiny", overrides=overrides)
     import statistics
