@@ -71,3 +71,30 @@ def test_a_class_neither_method_finds_is_marked_untested():
     assert numbers.count("untested: neither method finds one") == len(CLASS_NAMES)
     scores["cod-paper"] = _scores(60.0, 75.0, 5.0)
     assert "untested" not in _verdicts(scores)["noisy_cp"].numbers
+
+
+def test_an_untested_class_says_where_the_detector_alone_put_its_objects():
+    scores = _run(
+        **{"cod-paper": _scores(60.0, 75.0, 0.0), "matching-paper": _scores(40.0, 76.0, 0.0)}
+    )
+    row = {"Car": 0, "Pedestrian": 15, "Cyclist": 0, "other": 0, "missed": 4, "objects": 19}
+    nobody = {"Car": 0, "Pedestrian": 0, "Cyclist": 0, "other": 0, "missed": 7, "objects": 7}
+    scores["projection-none"]["class_confusion"] = {
+        "iou_3d": 0.25,
+        "counts": {"Car": dict(nobody), "Pedestrian": dict(nobody), "Cyclist": row},
+    }
+    numbers = _verdicts(scores)["noisy_cp"].numbers
+    assert (
+        "Cyclist 0.0 vs 0.0 (untested: neither method finds one; the detector alone finds 15 of "
+        "the 19 but labels them Pedestrian (class confusion table))" in numbers
+    )
+    assert numbers.count("untested: neither method finds one)") == 2  # Car, Pedestrian: none
+    # a mean over seeds keeps one decimal
+    row["Pedestrian"] = 14 + 1 / 3
+    assert "finds 14.3 of the 19" in _verdicts(scores)["noisy_cp"].numbers
+    assert (
+        "finds 14.3 of the 19"
+        in dair_verdicts(
+            {**scores, "cod-none": scores["cod-paper"], "matching-none": scores["matching-paper"]}
+        )[1].numbers
+    )

@@ -62,13 +62,34 @@ def car_3d_ap(scores: Mapping[str, Any]) -> float:
     return ap_value(scores, "Car", "3d", overlaps="loose") or 0.0
 
 
-def _cp_numbers(cod: Mapping[str, float], matching: Mapping[str, float]) -> str:
+def _cp_numbers(
+    cod: Mapping[str, float],
+    matching: Mapping[str, float],
+    scores: Mapping[str, Mapping[str, Any]],
+) -> str:
     """``Car 74.1 vs 57.1, ...``; a class neither method finds once is marked untested, since
-    ``0 >= 0`` holds without telling anything about consistency."""
+    ``0 >= 0`` holds without telling anything about consistency, and where the detector alone
+    puts those objects under another class (its class confusion), that is said too."""
     return ", ".join(
         f"{c} {cod[c]:.1f} vs {matching[c]:.1f}"
-        + (" (untested: neither method finds one)" if cod[c] == 0 and matching[c] == 0 else "")
+        + (f" (untested: {_untested(c, scores)})" if cod[c] == 0 and matching[c] == 0 else "")
         for c in CLASS_NAMES
+    )
+
+
+def _untested(class_name: str, scores: Mapping[str, Mapping[str, Any]]) -> str:
+    """Why a class has no consistent detection: none found, or found under another class."""
+    confusion = scores.get("projection-none", {}).get("class_confusion")
+    if not confusion:
+        return "neither method finds one"
+    row = confusion["counts"][class_name]
+    other = max((c for c in CLASS_NAMES if c != class_name), key=lambda c: row[c])
+    if row[other] <= 0:
+        return "neither method finds one"
+    found, objects = round(row[other], 1), round(row["objects"], 1)  # means over seeds
+    return (
+        f"neither method finds one; the detector alone finds {found:g} of the {objects:g}"
+        f" but labels them {other} (class confusion table)"
     )
 
 
@@ -98,7 +119,7 @@ def kitti_verdicts(scores: Mapping[str, Mapping[str, Any]]) -> list[Verdict]:
             key="noisy_cp",
             kind="claim",
             statement="under paper noise, COD's CP >= matching's CP for each class",
-            numbers=_cp_numbers(cp_cod, cp_match),
+            numbers=_cp_numbers(cp_cod, cp_match, scores),
             passed=all(cp_cod[c] >= cp_match[c] for c in CLASS_NAMES),
         )
     )
@@ -183,7 +204,7 @@ def dair_verdicts(
             key="dair_cp",
             kind="claim",
             statement="on DAIR-V2X-I, COD's CP >= matching's CP for each class",
-            numbers=_cp_numbers(cp_cod, cp_match),
+            numbers=_cp_numbers(cp_cod, cp_match, scores),
             passed=all(cp_cod[c] >= cp_match[c] for c in CLASS_NAMES),
         ),
     ]
