@@ -32,6 +32,7 @@ def training_overrides(*, plan: RunPlan, training: Training, data: dict[str, Any
         "data.val_split": "train",
         "eval.max_frames": 8,
         "data.calibration_noise": training.calibration_noise,
+        "data.class_balanced": s.class_balanced,
         "optimization.batch_size": plan.budget.batch_size,
         "eval.every_epochs": 0,
         "runtime.devices": s.devices,

@@ -127,6 +127,7 @@ class RunSettings:
     devices: int = 1
     quick: bool = False
     shared_image_head: bool = False
+    class_balanced: bool = False  # every training on CBGS frames (data.class_balanced)
     seed: int = 0
     data_seed: int = 0
 

@@ -11,13 +11,14 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
+from dataclasses import MISSING, fields
 from pathlib import Path
 from typing import Any
 
 from rich.console import Console
 
 from cod_core.benchmark import configs
-from cod_core.benchmark.plan import CLASS_NAMES, RunPlan, Training
+from cod_core.benchmark.plan import CLASS_NAMES, RunPlan, RunSettings, Training
 from cod_core.benchmark.processes import Job, run_jobs
 from cod_core.benchmark.progress import JobProgress, frame_progress
 from cod_core.benchmark.run_data import prepare_run_data
@@ -25,6 +26,7 @@ from cod_core.benchmark.run_directory import RunDirectory, atomic_write_json
 from cod_core.errors import CodInputError
 
 Log = Callable[[str], None]
+SETTING_DEFAULTS = {f.name: f.default for f in fields(RunSettings) if f.default is not MISSING}
 
 
 class SettingsMismatchError(CodInputError):
@@ -75,14 +77,11 @@ class BenchmarkRun:
                 raise SettingsMismatchError(
                     "is not readable JSON; use another --out", path=path
                 ) from None
-            if (
-                found.get("settings") != wanted["settings"]
-                or found.get("budget") != wanted["budget"]
-            ):
+            # a setting added after the run was made reads as its default (what the run used)
+            found_settings = {**SETTING_DEFAULTS, **found.get("settings", {})}
+            if found_settings != wanted["settings"] or found.get("budget") != wanted["budget"]:
                 diff = sorted(
-                    k
-                    for k in wanted["settings"]
-                    if found.get("settings", {}).get(k) != wanted["settings"][k]
+                    k for k in wanted["settings"] if found_settings.get(k) != wanted["settings"][k]
                 ) or ["budget"]
                 raise SettingsMismatchError(
                     f"holds a run with other settings ({', '.join(diff)} differ); use another --out",

@@ -11,10 +11,16 @@ import click
 
 
 def default_out(
-    detector: str, *, dataset: str, preset: str, quick: bool, data_seed: int = 0
+    detector: str,
+    *,
+    dataset: str,
+    preset: str,
+    quick: bool,
+    data_seed: int = 0,
+    class_balanced: bool = False,
 ) -> Path:
-    """``runs/<detector>``, with ``-<dataset>``, ``-<preset>``, ``-data<seed>`` and ``-quick``
-    where not the default."""
+    """``runs/<detector>``, with ``-<dataset>``, ``-<preset>``, ``-data<seed>``, ``-balanced``
+    and ``-quick`` where not the default."""
     name = detector
     if dataset != "kitti":
         name += f"-{dataset}"
@@ -22,6 +28,8 @@ def default_out(
         name += f"-{preset}"
     if data_seed:
         name += f"-data{data_seed}"
+    if class_balanced:
+        name += "-balanced"
     if quick:
         name += "-quick"
     return Path("runs") / name
@@ -124,6 +132,12 @@ def _summarize_seeds(seed_runs, out: Path, console):
     is_flag=True,
     help="matching pairs with COD's own top-k image branch instead of a separate RT-DETR",
 )
+@click.option(
+    "--class-balanced",
+    is_flag=True,
+    help="train every model on class-balanced frames (CBGS: a rare class's frames drawn more "
+    "often; the steps stay the same)",
+)
 @click.option("--seed", type=int, default=0, show_default=True, help="training and noise seed")
 @click.option(
     "--seeds",
@@ -152,6 +166,7 @@ def run(
     devices: int,
     quick: bool,
     shared_image_head: bool,
+    class_balanced: bool,
     seed: int,
     seeds: int,
     data_seed: int,
@@ -179,7 +194,12 @@ def run(
         click.echo(f"error: {exc}", err=True)
         sys.exit(1)
     base_out = out or default_out(
-        detector, dataset=dataset, preset=preset, quick=quick, data_seed=data_seed
+        detector,
+        dataset=dataset,
+        preset=preset,
+        quick=quick,
+        data_seed=data_seed,
+        class_balanced=class_balanced,
     )
     from cod_core.benchmark.seed_summary import check_seed_layout, seed_folder, training_seeds
 
@@ -201,6 +221,7 @@ def run(
                 devices=devices,
                 quick=quick,
                 shared_image_head=shared_image_head,
+                class_balanced=class_balanced,
                 seed=seed,
                 data_seed=data_seed,
             )
