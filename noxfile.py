@@ -87,13 +87,15 @@ def eval_standalone(session: nox.Session) -> None:
 
 @nox.session
 def example_plugin(session: nox.Session) -> None:
-    """Install the example third-party plugin; `cod plugins` and `cod detectors` must list it, and
-    the detector and fusion conformance suites must pass for it (a plugin gets them for free)."""
+    """Install the example third-party plugin; `cod plugins` and `cod detectors` must list it, the
+    detector and fusion conformance suites must pass for it (a plugin gets them for free), and
+    `cod run` must run it by name (cod-datasets for the synthetic data; no built-in detector)."""
     session.install(
         *CONSTRAINTS,
         *TEST_REQUIREMENTS,
-        "./cod-eval",
+        "./cod-eval[plot]",
         "./cod-core",
+        "./cod-datasets",
         "./examples/cod-plugin-example",
     )
     session.run(
@@ -114,6 +116,7 @@ def example_plugin(session: nox.Session) -> None:
         "-k",
         "bev-cluster",
     )
+    session.run("pytest", "-q", "tests/run/test_run_plugin.py", env=ONE_THREAD)
 
 
 @nox.session
