@@ -86,12 +86,16 @@ def test_an_untested_class_says_where_the_detector_alone_put_its_objects():
     numbers = _verdicts(scores)["noisy_cp"].numbers
     assert (
         "Cyclist 0.0 vs 0.0 (untested: neither method finds one; the detector alone finds 15 of "
-        "the 19 but labels them Pedestrian (class confusion table))" in numbers
+        "the 19 objects but labels them Pedestrian (class confusion table))" in numbers
     )
     assert numbers.count("untested: neither method finds one)") == 2  # Car, Pedestrian: none
     # a mean over seeds keeps one decimal
     row["Pedestrian"] = 14 + 1 / 3
     assert "finds 14.3 of the 19" in _verdicts(scores)["noisy_cp"].numbers
+    row["Pedestrian"] = 0.04  # a mean that rounds to 0: nothing to say
+    assert "(untested: neither method finds one)" in _verdicts(scores)["noisy_cp"].numbers
+    assert "finds 0 of" not in _verdicts(scores)["noisy_cp"].numbers
+    row["Pedestrian"] = 14 + 1 / 3
     assert (
         "finds 14.3 of the 19"
         in dair_verdicts(

@@ -33,7 +33,9 @@ camera boxes ``x, y, z, h, w, l, ry``), and the row-wise ``*_paired`` variants.
 
 Results: :class:`KittiResult` (``.ap[cls][metric].r11 / .r40`` → [easy, moderate, hard]
 in percent, ``.mean_ap(metric)``, ``.to_dict()``), :class:`CPResult` (``[cls].cp``,
-``.tcd``, ``.gt``, ``.matched_3d``, ``.results``, ``.consistency_rate``; ``.to_dict()``).
+``.tcd``, ``.gt``, ``.matched_3d``, ``.results``, ``.consistency_rate``; ``.to_dict()``),
+:func:`class_confusion` (per ground-truth class: objects found under their own class, under
+another class, or missed; a plain dict).
 Reports: :func:`write_json`, :func:`write_markdown`, :func:`kitti_tables`, :func:`cp_tables`.
 """
 
@@ -42,6 +44,7 @@ from __future__ import annotations
 __version__ = "0.1.0"
 
 from cod_eval.atomic import write_bytes_atomic, write_text_atomic
+from cod_eval.class_confusion import class_confusion
 from cod_eval.consistency import evaluate_cp_frames
 from cod_eval.evaluate import (
     CPEvaluator,
@@ -87,6 +90,7 @@ __all__ = [
     "NoResultsWarning",
     "PRCurve",
     "__version__",
+    "class_confusion",
     "cp_tables",
     "evaluate_cp",
     "evaluate_cp_frames",

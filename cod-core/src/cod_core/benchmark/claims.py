@@ -84,12 +84,12 @@ def _untested(class_name: str, scores: Mapping[str, Mapping[str, Any]]) -> str:
         return "neither method finds one"
     row = confusion["counts"][class_name]
     other = max((c for c in CLASS_NAMES if c != class_name), key=lambda c: row[c])
-    if row[other] <= 0:
-        return "neither method finds one"
     found, objects = round(row[other], 1), round(row["objects"], 1)  # means over seeds
+    if found <= 0:
+        return "neither method finds one"
     return (
         f"neither method finds one; the detector alone finds {found:g} of the {objects:g}"
-        f" but labels them {other} (class confusion table)"
+        f" objects but labels them {other} (class confusion table)"
     )
 
 

@@ -1,5 +1,5 @@
 """Scoring one prediction folder with cod-eval: KITTI AP (strict and loose overlaps), CP and the
-class confusion (:mod:`cod_core.benchmark.class_confusion`).
+class confusion (:func:`cod_eval.class_confusion`).
 
 Strict overlaps are the KITTI benchmark's (Car 0.7 for bbox, BEV and 3D; Pedestrian and Cyclist
 0.5); loose ones keep the bbox overlaps and lower BEV/3D to Car 0.5, Pedestrian/Cyclist 0.25
@@ -16,6 +16,7 @@ from cod_core.benchmark.plan import CLASS_NAMES
 from cod_eval import (
     CPResult,
     KittiResult,
+    class_confusion,
     evaluate_cp_frames,
     evaluate_kitti_frames,
     load_kitti_dirs,
@@ -26,7 +27,8 @@ DIFFICULTY_INDEX = {"easy": 0, "moderate": 1, "hard": 2}
 
 @dataclass(kw_only=True, eq=False)
 class PredictionScores:
-    """cod-eval's results for one prediction folder."""
+    """cod-eval's results for one prediction folder (``confusion``: the dict of
+    :func:`cod_eval.class_confusion`)."""
 
     strict: KittiResult
     loose: KittiResult
@@ -63,8 +65,6 @@ def score_prediction(
 ) -> PredictionScores:
     """KITTI AP (bbox, BEV, 3D, AOS; strict and loose), CP (3D IoU 0.5, 2D IoU 0.5) and the
     class confusion (3D IoU 0.25, any class)."""
-    from cod_core.benchmark.class_confusion import class_confusion
-
     loaded = load_kitti_dirs(gt_dir, prediction_dir, split=split_file)
     common = {
         "frames_without_results": len(loaded.missing_results),

@@ -14,9 +14,9 @@ from typing import Any
 
 from rich.table import Table
 
-from cod_core.benchmark.class_confusion import MISSED, OTHER
 from cod_core.benchmark.plan import CLASS_NAMES, NOISE_SETTINGS, NOISE_TITLES, RunPlan
 from cod_core.benchmark.scoring import ap_value, cp_value
+from cod_eval.class_confusion import MISSED, OTHER
 
 DIFFICULTIES = ("easy", "moderate", "hard")
 SHORT_DIFFICULTY = {"easy": "E", "moderate": "M", "hard": "H"}
@@ -211,8 +211,8 @@ def cp_counts_table(plan: RunPlan, scores: Mapping[str, Mapping[str, Any]]) -> T
 
 def confusion_table(plan: RunPlan, scores: Mapping[str, Mapping[str, Any]]) -> TableData | None:
     """Noise-free, for the 3D boxes of the detector alone and of COD: per ground-truth class,
-    the objects whose best detection carries each class, or none (None for scores evaluated
-    before the confusion was)."""
+    the objects found under their own class, under another class, or missed
+    (:func:`cod_eval.class_confusion`); None for scores evaluated before it existed."""
     rows = [("projection-none", f"{plan.settings.detector} alone")]
     if plan.settings.ablation:
         rows.append(("cod_clean-none", "COD, trained without noise"))
@@ -231,11 +231,12 @@ def confusion_table(plan: RunPlan, scores: Mapping[str, Mapping[str, Any]]) -> T
     iou = scores[rows[0][0]]["class_confusion"]["iou_3d"]
     return TableData(
         key="class_confusion",
-        title="Class confusion — which class each object's best 3D detection carries",
+        title="Class confusion — the class each object is found under in 3D, or missed",
         columns=columns,
         rows=tuple(body),
-        caption=f"best 3D IoU >= {iou:g} with a detection of any class, noise-free; an object "
-        "found but labelled as another class counts as missed in that class's AP and CP",
+        caption=f"noise-free; an object counts under its own class when a detection of its "
+        f"class reaches 3D IoU {iou:g}, else under the class of the best other detection "
+        "reaching it (found but mislabelled: missed by its class's AP and CP), else missed",
     )
 
 
