@@ -24,15 +24,18 @@ def members(label: int) -> set[int]:
 
 
 def test_each_class_gets_total_over_k_draws_from_its_own_frames():
-    # with replacement: count the draws per class by re-running the generator the same way
     order = class_balanced_order(FRAME_CLASSES, generator=torch.Generator().manual_seed(3))
     assert len(order) == 3 * (TOTAL // 3)
     assert 9 not in order  # a frame without an object of the classes is never drawn
+    # the same draws, made by hand: floor(T / K) from each class's frames, then one permutation
     generator = torch.Generator().manual_seed(3)
+    drawn = []
     for label in (0, 1, 2):
         frames = sorted(members(label))
         picks = torch.randint(len(frames), (TOTAL // 3,), generator=generator).tolist()
-        assert {frames[p] for p in picks} <= members(label)
+        drawn += [frames[p] for p in picks]
+    permutation = torch.randperm(len(drawn), generator=generator).tolist()
+    assert order == [drawn[i] for i in permutation]
     assert class_balanced_order(FRAME_CLASSES, generator=torch.Generator().manual_seed(3)) == order
     assert class_balanced_order(FRAME_CLASSES, generator=torch.Generator().manual_seed(4)) != order
 
@@ -68,8 +71,9 @@ def test_frame_order_draws_one_balanced_epoch_split_over_ranks():
     assert len(ranks[0]) == len(ranks[1]) == 7
     interleaved = [i for pair in zip(ranks[0].indices(), ranks[1].indices()) for i in pair]
     assert interleaved == balanced.indices()[:14]
+    rank0 = ranks[0].indices()
     ranks[0].set_epoch(0, skip=3)
-    assert len(ranks[0]) == 4
+    assert ranks[0].indices() == rank0[3:]
     # the evaluation order (no shuffle) ignores the classes
     assert FrameOrder(10, shuffle=False, seed=0, frame_classes=FRAME_CLASSES).indices() == list(
         range(10)
@@ -139,4 +143,11 @@ def test_training_with_class_balanced_sampling(run_config, tmp_path):
     assert run.steps_per_epoch == -(-len(run.order) // 2)
     result = train(config, out_dir=tmp_path / "run", progress=False)
     assert result.steps == 6 and not result.interrupted
+    # with epochs instead of a step budget, the steps are the plain epochs' steps
+    by_epochs = [classes, "optimization.max_steps=0", "optimization.epochs=3"]
+    plain = _Run(run_config(*by_epochs), tmp_path / "p3", DistContext(), resume=False)
+    balanced = _Run(run_config(*by_epochs, "data.class_balanced=true"), tmp_path / "b3",
+                    DistContext(), resume=False)  # fmt: skip
+    assert len(balanced.order) != len(plain.order)  # a balanced epoch holds T frames, not n
+    assert balanced.total_steps == plain.total_steps == 3 * plain.steps_per_epoch
     assert (tmp_path / "run" / "checkpoints" / "last.pt").is_file()

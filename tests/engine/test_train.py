@@ -74,10 +74,14 @@ def test_train_writes_config_checkpoints_log_and_evaluates(run_config, tmp_path)
     assert loaded_config == config and result.best_checkpoint is not None
 
 
-@pytest.mark.parametrize("ema", [False, True])
-def test_resume_reaches_the_uninterrupted_weights(run_config, tmp_path, ema):
+BALANCED = ("data.class_balanced=true", 'model.class_names=["Car", "Pedestrian", "Cyclist"]')
+
+
+@pytest.mark.parametrize(("ema", "sampling"), [(False, ()), (True, ()), (False, BALANCED)])
+def test_resume_reaches_the_uninterrupted_weights(run_config, tmp_path, ema, sampling):
+    # stopped mid-epoch (3 of 4 steps); a class-balanced epoch is redrawn the same on resume
     config = run_config("eval.every_epochs=1", f"optimization.ema={str(ema).lower()}",
-                        "data.augment=true")  # fmt: skip
+                        "data.augment=true", *sampling)  # fmt: skip
     full = train(config, out_dir=tmp_path / "full", progress=False)
     stopped = train(config, out_dir=tmp_path / "cut", progress=False, stop_at_step=3)
     assert stopped.interrupted and stopped.steps == 3

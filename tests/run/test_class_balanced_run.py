@@ -36,16 +36,19 @@ def _settings_of(args, monkeypatch) -> tuple[RunSettings, Path]:
     return seen["settings"], seen["out"]
 
 
-def test_the_flag_reaches_every_training_and_names_its_folder(monkeypatch):
+def test_the_flag_reaches_every_training_and_names_its_folder(monkeypatch, tmp_path):
+    monkeypatch.chdir(tmp_path)  # the command reads runs/<name> before it builds a run
     settings, out = _settings_of(["--detector", "pillarnet", "--class-balanced"], monkeypatch)
     assert settings.class_balanced and out == Path("runs/pillarnet-balanced")
     plan = make_plan(settings)
+    assert any("class-balanced" in note for note in plan.notes)  # report.md says so
     for training in plan.trainings:
         config = training_config(plan=plan, training=training, data=DATA)
         assert config["data"]["class_balanced"] is True, training.name
     plain, out = _settings_of(["--detector", "pillarnet"], monkeypatch)
     assert not plain.class_balanced and out == Path("runs/pillarnet")
     plan = make_plan(plain)
+    assert not any("class-balanced" in note for note in plan.notes)
     assert not any(
         training_config(plan=plan, training=t, data=DATA)["data"]["class_balanced"]
         for t in plan.trainings

@@ -300,6 +300,11 @@ def make_plan(settings: RunSettings, *, detector_trainable: bool = True) -> RunP
             else "a separate RT-DETR trained on the same frames"
         )
     )
+    if settings.class_balanced:
+        notes.append(
+            "training frames: class-balanced (--class-balanced: CBGS draws, a rare class's "
+            "frames more often; the same steps)"
+        )
     if not detector_trainable:
         notes.append(
             f"{settings.detector} has no parameters: it is not trained alone; the projection and "

@@ -3,13 +3,17 @@
 Zhu et al., *Class-balanced Grouping and Sampling for Point Cloud 3D Object Detection* (2019),
 resample the training frames so that each class is seen in about the same number of frames:
 with ``S_c`` the frames holding at least one object of class ``c`` and ``T = sum_c |S_c|``,
-an epoch draws ``floor(T / K)`` frames with replacement from each ``S_c`` (K classes present),
-then shuffles them. A rare class's frames come ``T / (K |S_c|)`` times per epoch on average;
-a frame with objects of several classes can be drawn for each of them; a frame with no object
-of the training classes is not drawn. mmdetection3d's ``CBGSDataset`` draws the same way.
+an epoch draws ``floor(T / K)`` frames with replacement from each ``S_c`` (K: the classes
+present in the split), then shuffles them. A rare class's frames come ``T / (K |S_c|)`` times per
+epoch on average; a frame with objects of several classes can be drawn for each of them; a
+frame with no object of the training classes is not drawn. These are the per-class counts of
+mmdetection3d's ``CBGSDataset``, which draws once when the dataset is built and divides by
+every configured class; here each epoch draws anew from its ``(seed, epoch)`` generator.
 
-A step budget (``optimization.max_steps``) is unchanged by it: the epochs get longer or
-shorter, the steps do not.
+The number of optimizer steps never changes: with ``optimization.max_steps`` it is that number;
+with ``optimization.epochs`` it is the epochs of the plain order's length (the trainer), so a
+balanced epoch, which holds about T frames rather than the split's n, only moves where the
+epochs end.
 """
 
 from __future__ import annotations

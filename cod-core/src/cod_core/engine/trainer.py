@@ -37,6 +37,7 @@ from cod_core.engine.checkpoint import (
     restore_rng,
     write_checkpoint,
 )
+from cod_core.engine.class_balance import frame_class_sets
 from cod_core.engine.config import ConfigError, dump_toml
 from cod_core.engine.data import FrameOrder, batches, build_dataset, frame_loader
 from cod_core.engine.distributed import DistContext, any_rank, mean_over_ranks, setup_distributed
@@ -118,23 +119,21 @@ class _Run:
                 raise ConfigError("runtime.sync_bn needs CUDA (torch's SyncBatchNorm is GPU-only)")
             model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
         self.model = model.to(context.device)
-        frame_classes = None
-        if config["data"]["class_balanced"]:
-            from cod_core.engine.class_balance import frame_class_sets
-
-            frame_classes = frame_class_sets(self.train_frames)
-        self.order = FrameOrder(len(self.train_frames), shuffle=True, seed=int(config["seed"]),
-                                rank=context.rank, world=context.world,
-                                drop_uneven=True, frame_classes=frame_classes)  # fmt: skip
+        n = len(self.train_frames)
+        balanced = frame_class_sets(self.train_frames) if config["data"]["class_balanced"] else None
+        self.order = FrameOrder(n, shuffle=True, seed=int(config["seed"]), rank=context.rank,
+                                world=context.world, drop_uneven=True,
+                                frame_classes=balanced)  # fmt: skip
         self.order.set_epoch(0)
         self.batch_size = int(opt["batch_size"])
         self.steps_per_epoch = max(1, math.ceil(len(self.order) / self.batch_size))
         if opt["max_steps"] > 0:
             self.total_steps = int(opt["max_steps"])
-            self.epochs = math.ceil(self.total_steps / self.steps_per_epoch)
-        else:
-            self.epochs = int(opt["epochs"])
-            self.total_steps = self.epochs * self.steps_per_epoch
+        else:  # epochs of the plain order's steps: class-balanced epochs change no step count
+            plain = FrameOrder(n, shuffle=False, seed=0, rank=context.rank, world=context.world,
+                               drop_uneven=True)  # fmt: skip
+            self.total_steps = int(opt["epochs"]) * max(1, math.ceil(len(plain) / self.batch_size))
+        self.epochs = math.ceil(self.total_steps / self.steps_per_epoch)
         self.optimizer = build_optimizer(self.model, opt)
         self.scheduler = build_scheduler(self.optimizer, opt, total_steps=self.total_steps)
         self.ema = ModelEMA(self.model, decay=opt["ema_decay"]) if opt["ema"] else None
