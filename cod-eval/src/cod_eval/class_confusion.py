@@ -26,7 +26,7 @@ import numpy as np
 from cod_eval.iou import iou_3d_paired
 from cod_eval.kitti_classes import DEFAULT_CLASSES
 from cod_eval.kitti_objects import KittiObjects
-from cod_eval.object_table import ObjectTable, within_frame_pairs
+from cod_eval.object_table import ObjectTable, check_same_frames, within_frame_pairs
 
 MISSED = "missed"
 OTHER = "other"
@@ -54,13 +54,7 @@ def class_confusion(
         ``{"iou_3d": iou_3d, "counts": {gt class: {class | "other" | "missed": n,
         "objects": n}}}``, the classes spelled as given.
     """
-    if len(gt) != len(dt):
-        raise ValueError(f"{len(gt)} ground-truth frames but {len(dt)} result frames")
-    for g, d in zip(gt, dt):
-        if g.frame_id != d.frame_id:
-            raise ValueError(
-                f"frame order differs: ground truth {g.frame_id!r} beside result {d.frame_id!r}"
-            )
+    check_same_frames(gt, dt)
     if not 0.0 < iou_3d <= 1.0:
         raise ValueError(f"iou_3d must lie in (0, 1], got {iou_3d}")
     gt_table, dt_table = ObjectTable.from_frames(gt), ObjectTable.from_frames(dt)

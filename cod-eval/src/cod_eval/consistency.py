@@ -34,7 +34,7 @@ from cod_eval.kitti_classes import (
     normalize_classes,
 )
 from cod_eval.kitti_objects import KittiObjects
-from cod_eval.object_table import ObjectTable, within_frame_pairs
+from cod_eval.object_table import ObjectTable, check_same_frames, within_frame_pairs
 from cod_eval.results import CPClassResult, CPResult
 
 __all__ = ["cp_class_counts", "evaluate_cp_frames"]
@@ -131,13 +131,7 @@ def evaluate_cp_frames(
     messages: Sequence[str] = (),
 ) -> CPResult:
     """Consistency Precision of result frames ``dt`` against ground truth ``gt`` (same order)."""
-    if len(gt) != len(dt):
-        raise ValueError(f"{len(gt)} ground-truth frames but {len(dt)} result frames")
-    for g, d in zip(gt, dt):
-        if g.frame_id != d.frame_id:
-            raise ValueError(
-                f"frame order differs: ground truth {g.frame_id!r} beside result {d.frame_id!r}"
-            )
+    check_same_frames(gt, dt)
     for name, value in (("iou_3d", iou_3d), ("iou_2d", iou_2d)):
         if not 0.0 <= value <= 1.0:
             raise ValueError(f"{name} must lie in [0, 1], got {value}")

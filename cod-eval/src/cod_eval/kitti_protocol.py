@@ -40,7 +40,7 @@ from cod_eval.kitti_classes import (
 from cod_eval.kitti_matching import Candidates, first_pass_scores, second_pass_counts
 from cod_eval.kitti_objects import KittiObjects
 from cod_eval.kitti_overlaps import PairOverlaps, dontcare_overlaps, pair_overlaps
-from cod_eval.object_table import ObjectTable
+from cod_eval.object_table import ObjectTable, check_same_frames
 from cod_eval.results import N_SAMPLE_PTS, KittiResult, MetricAP, PRCurve
 
 __all__ = ["evaluate_kitti_frames", "kitti_thresholds"]
@@ -183,13 +183,8 @@ def _curve(
 
 
 def _check_frames(gt: Sequence[KittiObjects], dt: Sequence[KittiObjects]) -> None:
-    if len(gt) != len(dt):
-        raise ValueError(f"{len(gt)} ground-truth frames but {len(dt)} result frames")
-    for g, d in zip(gt, dt):
-        if g.frame_id != d.frame_id:
-            raise ValueError(
-                f"frame order differs: ground truth {g.frame_id!r} beside result {d.frame_id!r}"
-            )
+    check_same_frames(gt, dt)
+    for d in dt:
         if d.score is None:
             raise ValueError(f"result frame {d.frame_id!r} has no scores (16th column)")
 

@@ -9,7 +9,18 @@ import numpy as np
 
 from cod_eval.kitti_objects import KittiObjects
 
-__all__ = ["ObjectTable", "within_frame_pairs"]
+__all__ = ["ObjectTable", "check_same_frames", "within_frame_pairs"]
+
+
+def check_same_frames(gt: Sequence[KittiObjects], dt: Sequence[KittiObjects]) -> None:
+    """Raise ValueError unless ``gt`` and ``dt`` hold the same frames in the same order."""
+    if len(gt) != len(dt):
+        raise ValueError(f"{len(gt)} ground-truth frames but {len(dt)} result frames")
+    for g, d in zip(gt, dt):
+        if g.frame_id != d.frame_id:
+            raise ValueError(
+                f"frame order differs: ground truth {g.frame_id!r} beside result {d.frame_id!r}"
+            )
 
 
 @dataclass(kw_only=True, eq=False)
