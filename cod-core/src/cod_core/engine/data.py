@@ -11,6 +11,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
+from cod_core.engine.class_balance import class_balanced_order
 from cod_core.engine.noise import parse_calibration_noise
 from cod_core.engine.threads import set_thread_pools
 from cod_core.errors import CodInputError
@@ -171,8 +172,6 @@ class FrameOrder(Sampler[int]):
         if self.shuffle:
             generator = torch.Generator().manual_seed(self.seed * 1_000_003 + self.epoch)
             if self.frame_classes is not None:
-                from cod_core.engine.class_balance import class_balanced_order
-
                 order = class_balanced_order(self.frame_classes, generator=generator)
             else:
                 order = torch.randperm(self.n, generator=generator).tolist()
