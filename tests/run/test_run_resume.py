@@ -73,3 +73,24 @@ def test_resume_continues_an_interrupted_training(micro_run, tmp_path, monkeypat
     assert [s for kind, s in steps[2:] if kind == "train"] == [2, 3]
     marker = json.loads((out / "stages" / "train.cod.json").read_text())
     assert marker["steps"] == 3
+
+
+def test_a_moved_run_folder_is_finished_from_another_directory(micro_run, tmp_path, monkeypatch):
+    """The markers record the paths of the directory a stage ran in; a run folder moved
+    elsewhere, run again from another working directory, still finds its report and files."""
+    monkeypatch.chdir(tmp_path)
+    first = micro_run("--detector", "pointpillars", "--out", "runs/first")  # a relative --out
+    assert first.exit_code == 0, first.output
+    moved = tmp_path / "elsewhere" / "moved"
+    moved.parent.mkdir()
+    (tmp_path / "runs" / "first").rename(moved)
+    stamp = (moved / "report.json").stat().st_mtime_ns
+
+    monkeypatch.chdir(moved.parent)
+    second = micro_run("--detector", "pointpillars", "--out", "moved")
+    assert second.exit_code == 0, second.output
+    assert "report: done before" in second.output
+    assert (moved / "report.json").stat().st_mtime_ns == stamp  # nothing made again
+    printed = " ".join(second.output.split())
+    assert "report: moved/report.md" in printed and "runs/first" not in printed
+    assert "gallery: moved/gallery" in printed

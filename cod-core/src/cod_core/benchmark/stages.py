@@ -120,7 +120,26 @@ class BenchmarkRun:
         self._stage("train", lambda: self.stage_train(data))
         self._stage("predict", lambda: self.stage_predict(data))
         self._stage("evaluate", lambda: self.stage_evaluate(data))
-        return self._stage("report", lambda: self.stage_report(data))
+        recorded = self._stage("report", lambda: self.stage_report(data))
+        return self.report_outputs(
+            plots=recorded.get("precision-recall plots", []), gallery=recorded.get("gallery", [])
+        )
+
+    def report_outputs(self, *, plots: list[str], gallery: list[str]) -> dict[str, Any]:
+        """The report stage's artefacts as paths under the current ``--out``: a marker records
+        the paths of the working directory and folder it ran in, so a run folder moved or
+        copied elsewhere, or a second ``cod run`` from another directory, finds its files by
+        their names (``plots``/``gallery``: the recorded files, only their names are used)."""
+        return {
+            "report_md": str(self.root / "report.md"),
+            "report_json": str(self.root / "report.json"),
+            "run directory": str(self.root),
+            "precision-recall plots": [str(self.root / "plots" / Path(p).name) for p in plots],
+            "gallery": [str(self.root / "gallery" / Path(p).name) for p in gallery],
+            "scores": str(self.root / "eval"),
+            "predictions": str(self.root / "predict"),
+            "checkpoints": str(self.root / "train"),
+        }
 
     # ------------------------------------------------------------------ data
     def stage_data(self) -> dict[str, Any]:
@@ -362,14 +381,9 @@ class BenchmarkRun:
         verdicts = run_verdicts(self.plan, scores, ceilings=ceilings)
         gallery = write_run_gallery(self, data)
         evaluate = self.dir.read_marker("evaluate") or {}
-        artefacts = {
-            "run directory": str(self.root),
-            "precision-recall plots": evaluate.get("outputs", {}).get("plots", []),
-            "gallery": [str(p) for p in gallery],
-            "scores": str(self.root / "eval"),
-            "predictions": str(self.root / "predict"),
-            "checkpoints": str(self.root / "train"),
-        }
+        outputs = self.report_outputs(plots=evaluate.get("outputs", {}).get("plots", []),
+                                      gallery=[str(p) for p in gallery])  # fmt: skip
+        artefacts = {k: v for k, v in outputs.items() if k not in ("report_md", "report_json")}
         timings = self.dir.stage_seconds()
         trainings = self.train_outputs()
         md, js = write_reports(
