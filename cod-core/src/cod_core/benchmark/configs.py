@@ -36,6 +36,7 @@ def training_overrides(*, plan: RunPlan, training: Training, data: dict[str, Any
         "optimization.batch_size": plan.budget.batch_size,
         "eval.every_epochs": 0,
         "runtime.devices": s.devices,
+        **plan.recipe,
     }
     if s.preset == "kitti" and not s.quick:
         values["optimization.epochs"] = s.epochs or KITTI_DEFAULT_EPOCHS

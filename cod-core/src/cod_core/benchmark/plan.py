@@ -89,6 +89,16 @@ BUDGETS: dict[str, Budget] = {
         train_frames=3712, val_frames=3769, cod_steps=0, image_steps=0, lidar_steps=0, batch_size=8
     ),
 }
+#: Engine settings of one detector's trainings in ``tiny`` (and ``--quick``) runs beyond the
+#: engine's ``tiny`` config, as each of OpenPCDet's model configs carries its own OPTIMIZATION
+#: block; they reach every training of the run (COD, the detector alone, the separate RT-DETR).
+#: pillarnet: peak learning rate 1.5e-3 (the engine's tiny default is 3e-3). Chosen on synthetic
+#: data of seed 1 only (``cod run --detector pillarnet --data-seed 1 --seeds 6``), never on the
+#: reported frames, by a rule fixed before those runs: adopt it if its six-seed means pass as many
+#: of the six claims and floors as 3e-3's and both floor means are higher. Both passed all six;
+#: floors 64.1 and 71.8 against 62.9 and 70.4; the detector trained alone stopped collapsing in
+#: some seeds (Car 3D AP 67.6-75.7 against 25.1-78.1). README, "COD's 3D branch, studied alone".
+TINY_RECIPES: dict[str, dict[str, Any]] = {"pillarnet": {"optimization.lr": 1.5e-3}}
 #: Epochs of the GPU path (``--preset kitti``) when ``--epochs`` is not given.
 KITTI_DEFAULT_EPOCHS = 80
 
@@ -148,6 +158,8 @@ class RunPlan:
     trainings: tuple[Training, ...]
     predictions: tuple[Prediction, ...]
     notes: tuple[str, ...] = field(default=())
+    #: engine overrides of every training beyond the budget (``TINY_RECIPES``), ``{key: value}``
+    recipe: dict[str, Any] = field(default_factory=dict)
 
     def training(self, name: str) -> Training:
         return next(t for t in self.trainings if t.name == name)
@@ -159,6 +171,7 @@ class RunPlan:
             "trainings": [asdict(t) for t in self.trainings],
             "predictions": [asdict(p) for p in self.predictions],
             "notes": list(self.notes),
+            "recipe": dict(self.recipe),
         }
 
 
@@ -172,6 +185,13 @@ def choose_budget(settings: RunSettings) -> Budget:
     if epochs is None and settings.preset == "kitti" and not settings.quick:
         epochs = KITTI_DEFAULT_EPOCHS
     return budget if epochs is None else budget.scaled_to_epochs(epochs)
+
+
+def choose_recipe(settings: RunSettings) -> dict[str, Any]:
+    """The detector's ``TINY_RECIPES`` entry in a ``tiny`` run; none on the GPU path (``kitti``)."""
+    if settings.preset == "kitti" and not settings.quick:
+        return {}
+    return dict(TINY_RECIPES.get(settings.detector, {}))
 
 
 def detector_is_trainable(detector: str, preset: str) -> bool:
@@ -312,10 +332,18 @@ def make_plan(settings: RunSettings, *, detector_trainable: bool = True) -> RunP
             f"{settings.detector} has no parameters: it is not trained alone; the projection and "
             "matching baselines use COD's 3D branch, the same non-learned detector"
         )
+    recipe = choose_recipe(settings)
+    if recipe:
+        notes.append(
+            f"{settings.detector}'s training recipe, every model: "
+            + ", ".join(f"{k} = {v}" for k, v in recipe.items())
+            + " (beyond the engine's tiny config; chosen on data seed 1, never on these frames)"
+        )
     return RunPlan(
         settings=settings,
         budget=budget,
         trainings=tuple(trainings),
         predictions=tuple(predictions),
         notes=tuple(notes),
+        recipe=recipe,
     )

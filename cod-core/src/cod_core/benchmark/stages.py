@@ -87,6 +87,14 @@ class BenchmarkRun:
                     f"holds a run with other settings ({', '.join(diff)} differ); use another --out",
                     path=path,
                 )
+            # a run.json from before recipes existed was trained with the engine's defaults
+            found_recipe = found.get("recipe", {})
+            if found_recipe != wanted["recipe"]:
+                raise SettingsMismatchError(
+                    f"holds a run trained with another recipe ({found_recipe or 'the engine defaults'}"
+                    f", not {wanted['recipe'] or 'the engine defaults'}); use another --out",
+                    path=path,
+                )
             return
         atomic_write_json(path, wanted)
 
