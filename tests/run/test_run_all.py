@@ -21,6 +21,9 @@ def _marker(run_dir, name):
 
 def test_all_pools_trainings_and_trains_the_image_detector_once(micro_run, tmp_path, monkeypatch):
     monkeypatch.setattr(plan_module, "BUILTIN_DETECTORS", DETECTORS)
+    # the pool's sharing, with no detector's recipe in the way (a recipe that reaches the
+    # image training makes it another training: see the next test)
+    monkeypatch.setattr(plan_module, "TINY_RECIPES", {})
     out = tmp_path / "all"
     result = micro_run("--detector", "all", "--out", str(out))
     assert result.exit_code == 0, result.output
@@ -60,11 +63,25 @@ def test_all_pools_trainings_and_trains_the_image_detector_once(micro_run, tmp_p
     assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
 
 
-def test_only_the_image_training_is_shared_and_it_does_not_depend_on_the_detector(tmp_path):
+def test_only_the_image_training_is_shared_and_it_does_not_depend_on_the_detector(
+    tmp_path, monkeypatch
+):
     """The premise of the pool: a bare RT-DETR trained under two detectors' run configs has the
-    same weights (the config differs only in the ignored ``model.detector``)."""
+    same weights (the config differs only in the ignored ``model.detector``); a detector whose
+    recipe reaches its RT-DETR (PillarNet's learning rate) gets an RT-DETR of its own."""
     from cod_core.engine import train
 
+    with_recipes = [make_plan(RunSettings(detector=name, quick=True)) for name in DETECTORS]
+    assert with_recipes[1].recipe and not with_recipes[0].recipe
+    own = [
+        BenchmarkRun(plan=plan, root=tmp_path / "own" / plan.settings.detector)
+        for plan in with_recipes
+    ]
+    fake = {"dataset": "kitti", "root": str(tmp_path)}
+    own_keys = [training_key(run, run.plan.training("image"), fake) for run in own]
+    assert own_keys[0] != own_keys[1]
+
+    monkeypatch.setattr(plan_module, "TINY_RECIPES", {})
     runs = [
         BenchmarkRun(plan=make_plan(RunSettings(detector=name, quick=True)), root=tmp_path / name)
         for name in DETECTORS
@@ -107,7 +124,7 @@ def test_a_finished_training_is_the_source_and_a_copy_names_its_origin(tmp_path)
 
     from cod_core.benchmark.side_by_side import _sources, _training_keys, adopt_training
 
-    names = ("pointpillars", "pillarnet", "second")
+    names = ("pointpillars", "centerpoint", "second")  # three without a recipe: one RT-DETR
     runs = [
         BenchmarkRun(plan=make_plan(RunSettings(detector=n, quick=True)), root=tmp_path / n)
         for n in names
@@ -119,7 +136,7 @@ def test_a_finished_training_is_the_source_and_a_copy_names_its_origin(tmp_path)
         _sources(runs, _training_keys(runs, data))[key] is runs[0]
     )  # nothing finished: the first trains it
 
-    _fake_finished_training(runs[1], "image", b"weights trained in pillarnet")
+    _fake_finished_training(runs[1], "image", b"weights trained in centerpoint")
     assert _sources(runs, _training_keys(runs, data))[key] is runs[1]
 
     stale = runs[0].training_dir("image") / "log.jsonl"
@@ -131,7 +148,7 @@ def test_a_finished_training_is_the_source_and_a_copy_names_its_origin(tmp_path)
     for run in (runs[0], runs[2]):
         marker = json.loads(run.dir.marker_path("train.image").read_text())
         copy = run.checkpoint("image")
-        assert copy.read_bytes() == b"weights trained in pillarnet"
+        assert copy.read_bytes() == b"weights trained in centerpoint"
         assert marker["trained_in"] == origin and marker["last_checkpoint"] == str(copy)
         assert marker["checkpoint_sha256"] == hashlib.sha256(copy.read_bytes()).hexdigest()
     assert not stale.exists()
