@@ -64,9 +64,10 @@ class Budget:
 #: is what fits the issue's 15 minutes on a 2-core AMD EPYC at 2.0 GHz (COD 1.13 s/step beside the
 #: other trainings; 1200 steps took 28.5 minutes there). Checked on a synthetic set of another
 #: seed (``--data-seed 1``): every claim and floor held at 640 steps in training seed 0, with less
-#: margin than at 1200; under three training seeds there both floors fail on the mean (a training
-#: sometimes does not converge in 640 steps; README, "What it measured"). Never set on the
-#: reported frames.
+#: margin than at 1200; under six training seeds there every claim and both floors hold on the
+#: mean, with PillarNet's recipe (``TINY_RECIPES``) and without, while some single trainings do
+#: not converge in 640 steps (README, "How the recipe was chosen"). Never set on the reported
+#: frames.
 BUDGETS: dict[str, Budget] = {
     "tiny": Budget(
         train_frames=160,
