@@ -17,7 +17,9 @@ def _weights(result) -> dict[str, torch.Tensor]:
 
 
 def test_a_lidar_training_of_the_cod_config_holds_the_cod_3d_branch(run_config, tmp_path):
-    common = ('data.calibration_noise="paper"', "optimization.max_steps=4", "seed=3")
+    # on a CPU (one thread): bit-equal weights are a property of a deterministic device
+    common = ('data.calibration_noise="paper"', "optimization.max_steps=4", "seed=3",
+              'runtime.device="cpu"')  # fmt: skip
     cod = _weights(train(run_config(*common, kind="cod"), out_dir=tmp_path / "cod", progress=False))
     alone = _weights(
         train(run_config(*common, kind="lidar"), out_dir=tmp_path / "lidar", progress=False)
@@ -27,6 +29,6 @@ def test_a_lidar_training_of_the_cod_config_holds_the_cod_3d_branch(run_config, 
     assert same["equal"] == same["tensors"] and same["max_abs_difference"] == 0.0
 
     # and the comparison can fail: the noise-free crop trains the same detector otherwise
-    clean = run_config('data.calibration_noise="none"', *common[1:], kind="lidar")
+    clean = run_config(*common, 'data.calibration_noise="none"', kind="lidar")
     other = compare_branch(cod, _weights(train(clean, out_dir=tmp_path / "clean", progress=False)))
     assert other["equal"] < other["tensors"] and other["max_abs_difference"] > 0.0

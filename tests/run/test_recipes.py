@@ -10,6 +10,7 @@ import pytest
 
 from cod_core.benchmark.configs import training_config
 from cod_core.benchmark.plan import TINY_RECIPES, RunSettings, make_plan
+from cod_core.benchmark.run_directory import atomic_write_json
 from cod_core.benchmark.stages import BenchmarkRun, SettingsMismatchError
 from cod_core.engine import load_run_config
 
@@ -42,6 +43,7 @@ def test_other_detectors_and_the_gpu_path_keep_the_engine_config():
     assert not any("training recipe" in note for note in plan.notes)
     gpu = make_plan(RunSettings(detector="pillarnet", preset="kitti"))
     assert gpu.recipe == {}
+    assert make_plan(RunSettings(detector="pillarnet", preset="kitti", quick=True)).recipe == {}
     kitti_lr = load_run_config("kitti")["optimization"]["lr"]
     assert set(_lrs(gpu).values()) == {kitti_lr}
 
@@ -59,3 +61,22 @@ def test_a_run_folder_trained_before_the_recipe_is_refused(tmp_path):
     del old["recipe"]
     (tmp_path / "run.json").write_text(json.dumps(old))
     BenchmarkRun(plan=plain, root=tmp_path, resume=False).check_settings()
+
+
+def test_a_run_folder_with_the_same_recipe_is_accepted_and_another_refused(tmp_path):
+    plan = make_plan(RunSettings(detector="pillarnet"))
+    atomic_write_json(tmp_path / "run.json", plan.to_dict())  # the recipe's float through JSON
+    BenchmarkRun(plan=plan, root=tmp_path, resume=False).check_settings()
+    other = plan.to_dict()
+    other["recipe"] = {"optimization.lr": ENGINE_TINY_LR}
+    (tmp_path / "run.json").write_text(json.dumps(other))
+    with pytest.raises(SettingsMismatchError, match="another recipe"):
+        BenchmarkRun(plan=plan, root=tmp_path, resume=False).check_settings()
+
+
+def test_the_report_note_says_whether_these_frames_chose_the_recipe():
+    (note,) = [n for n in make_plan(RunSettings(detector="pillarnet")).notes if "recipe" in n]
+    assert "never on these frames" in note
+    tuned = make_plan(RunSettings(detector="pillarnet", data_seed=1))
+    (note,) = [n for n in tuned.notes if "recipe" in n]
+    assert "seed 1: these frames" in note

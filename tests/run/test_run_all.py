@@ -1,5 +1,6 @@
 """``cod run --detector all``: one pool of trainings over the detectors, the separate RT-DETR
-trained once and copied into every run, and the combined CP table (paper Table V)."""
+trained once and copied into every run whose config is the same (a detector's recipe can make
+it another training), and the combined CP table (paper Table V)."""
 
 from __future__ import annotations
 
@@ -116,15 +117,17 @@ def _fake_finished_training(run, name, payload: bytes):
     marker.write_text(json.dumps({"seconds": 1.0, "steps": 2, "last_checkpoint": str(checkpoint)}))
 
 
-def test_a_finished_training_is_the_source_and_a_copy_names_its_origin(tmp_path):
+def test_a_finished_training_is_the_source_and_a_copy_names_its_origin(tmp_path, monkeypatch):
     """The run that has the training finished lends it (not simply the first run); a copy
     replaces whatever the adopting folder held, and a copy of a copy names the folder where the
     weights were trained."""
     import hashlib
 
+    monkeypatch.setattr(plan_module, "TINY_RECIPES", {})  # the lending, with one RT-DETR for all
+
     from cod_core.benchmark.side_by_side import _sources, _training_keys, adopt_training
 
-    names = ("pointpillars", "centerpoint", "second")  # three without a recipe: one RT-DETR
+    names = ("pointpillars", "pillarnet", "second")
     runs = [
         BenchmarkRun(plan=make_plan(RunSettings(detector=n, quick=True)), root=tmp_path / n)
         for n in names
@@ -136,7 +139,7 @@ def test_a_finished_training_is_the_source_and_a_copy_names_its_origin(tmp_path)
         _sources(runs, _training_keys(runs, data))[key] is runs[0]
     )  # nothing finished: the first trains it
 
-    _fake_finished_training(runs[1], "image", b"weights trained in centerpoint")
+    _fake_finished_training(runs[1], "image", b"weights trained in pillarnet")
     assert _sources(runs, _training_keys(runs, data))[key] is runs[1]
 
     stale = runs[0].training_dir("image") / "log.jsonl"
@@ -148,7 +151,7 @@ def test_a_finished_training_is_the_source_and_a_copy_names_its_origin(tmp_path)
     for run in (runs[0], runs[2]):
         marker = json.loads(run.dir.marker_path("train.image").read_text())
         copy = run.checkpoint("image")
-        assert copy.read_bytes() == b"weights trained in centerpoint"
+        assert copy.read_bytes() == b"weights trained in pillarnet"
         assert marker["trained_in"] == origin and marker["last_checkpoint"] == str(copy)
         assert marker["checkpoint_sha256"] == hashlib.sha256(copy.read_bytes()).hexdigest()
     assert not stale.exists()

@@ -97,8 +97,8 @@ BUDGETS: dict[str, Budget] = {
 #: data of seed 1 only (``cod run --detector pillarnet --data-seed 1 --seeds 6``), never on the
 #: reported frames, by a rule fixed before those runs: adopt it if its six-seed means pass as many
 #: of the six claims and floors as 3e-3's and both floor means are higher. Both passed all six;
-#: floors 64.1 and 71.8 against 62.9 and 70.4; the detector trained alone stopped collapsing in
-#: some seeds (Car 3D AP 67.6-75.7 against 25.1-78.1). README, "COD's 3D branch, studied alone".
+#: floors 64.1 and 71.8 against 62.9 and 70.4; the detector trained alone no longer collapsed in
+#: any seed (Car 3D AP 67.6-75.7 against 25.1-78.1). README, "How the recipe was chosen".
 TINY_RECIPES: dict[str, dict[str, Any]] = {"pillarnet": {"optimization.lr": 1.5e-3}}
 #: Epochs of the GPU path (``--preset kitti``) when ``--epochs`` is not given.
 KITTI_DEFAULT_EPOCHS = 80
@@ -189,8 +189,9 @@ def choose_budget(settings: RunSettings) -> Budget:
 
 
 def choose_recipe(settings: RunSettings) -> dict[str, Any]:
-    """The detector's ``TINY_RECIPES`` entry in a ``tiny`` run; none on the GPU path (``kitti``)."""
-    if settings.preset == "kitti" and not settings.quick:
+    """The detector's ``TINY_RECIPES`` entry in a ``tiny`` run (``--quick`` included); none with
+    another preset (``kitti``, whose trainings start from the engine's kitti config)."""
+    if settings.preset != "tiny":
         return {}
     return dict(TINY_RECIPES.get(settings.detector, {}))
 
@@ -334,11 +335,14 @@ def make_plan(settings: RunSettings, *, detector_trainable: bool = True) -> RunP
             "matching baselines use COD's 3D branch, the same non-learned detector"
         )
     recipe = choose_recipe(settings)
+    chosen_here = (settings.data_root is None and settings.dataset == "kitti"
+                   and settings.data_seed == 1)  # fmt: skip
     if recipe:
         notes.append(
             f"{settings.detector}'s training recipe, every model: "
             + ", ".join(f"{k} = {v}" for k, v in recipe.items())
-            + " (beyond the engine's tiny config; chosen on data seed 1, never on these frames)"
+            + " (beyond the engine's tiny config; chosen on synthetic KITTI-format data of seed 1"
+            + (": these frames)" if chosen_here else ", never on these frames)")
         )
     return RunPlan(
         settings=settings,

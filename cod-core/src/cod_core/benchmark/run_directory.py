@@ -112,6 +112,26 @@ class RunDirectory:
                 removed.append(name)
         return removed
 
+    def report_artefacts(self, *, plots: list[str], gallery: list[str]) -> dict[str, Any]:
+        """The report stage's artefacts as paths under the current root.
+
+        A marker records the paths of the working directory and folder its stage ran in, so a
+        run folder moved or copied elsewhere, or a second ``cod run`` from another directory,
+        finds its files by their names (``plots``, ``gallery``: the recorded files; only their
+        names are used). The ``report.md``/``report.json`` written before a move still name
+        the folder they were written in.
+        """
+        return {
+            "report_md": str(self.root / "report.md"),
+            "report_json": str(self.root / "report.json"),
+            "run directory": str(self.root),
+            "precision-recall plots": [str(self.root / "plots" / Path(p).name) for p in plots],
+            "gallery": [str(self.root / "gallery" / Path(p).name) for p in gallery],
+            "scores": str(self.root / "eval"),
+            "predictions": str(self.root / "predict"),
+            "checkpoints": str(self.root / "train"),
+        }
+
     def stage_seconds(self) -> dict[str, float]:
         """Wall seconds of every finished stage, in stage order."""
         out = {}

@@ -129,25 +129,9 @@ class BenchmarkRun:
         self._stage("predict", lambda: self.stage_predict(data))
         self._stage("evaluate", lambda: self.stage_evaluate(data))
         recorded = self._stage("report", lambda: self.stage_report(data))
-        return self.report_outputs(
+        return self.dir.report_artefacts(
             plots=recorded.get("precision-recall plots", []), gallery=recorded.get("gallery", [])
         )
-
-    def report_outputs(self, *, plots: list[str], gallery: list[str]) -> dict[str, Any]:
-        """The report stage's artefacts as paths under the current ``--out``: a marker records
-        the paths of the working directory and folder it ran in, so a run folder moved or
-        copied elsewhere, or a second ``cod run`` from another directory, finds its files by
-        their names (``plots``/``gallery``: the recorded files, only their names are used)."""
-        return {
-            "report_md": str(self.root / "report.md"),
-            "report_json": str(self.root / "report.json"),
-            "run directory": str(self.root),
-            "precision-recall plots": [str(self.root / "plots" / Path(p).name) for p in plots],
-            "gallery": [str(self.root / "gallery" / Path(p).name) for p in gallery],
-            "scores": str(self.root / "eval"),
-            "predictions": str(self.root / "predict"),
-            "checkpoints": str(self.root / "train"),
-        }
 
     # ------------------------------------------------------------------ data
     def stage_data(self) -> dict[str, Any]:
@@ -389,8 +373,8 @@ class BenchmarkRun:
         verdicts = run_verdicts(self.plan, scores, ceilings=ceilings)
         gallery = write_run_gallery(self, data)
         evaluate = self.dir.read_marker("evaluate") or {}
-        outputs = self.report_outputs(plots=evaluate.get("outputs", {}).get("plots", []),
-                                      gallery=[str(p) for p in gallery])  # fmt: skip
+        outputs = self.dir.report_artefacts(plots=evaluate.get("outputs", {}).get("plots", []),
+                                            gallery=[str(p) for p in gallery])  # fmt: skip
         artefacts = {k: v for k, v in outputs.items() if k not in ("report_md", "report_json")}
         timings = self.dir.stage_seconds()
         trainings = self.train_outputs()
