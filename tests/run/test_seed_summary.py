@@ -96,6 +96,12 @@ def test_runs_of_one_detector_are_named_by_seed_and_the_combined_title_says_mean
     assert table.title.endswith("mean over 2 seeds") and table.title in md.read_text()
     assert json.loads(js.read_text())["detectors"] == {d: str(p) for d, p in reports.items()}
     assert f"`{tmp_path / 'pillarnet' / 'report.md'}`" in md.read_text()
+    assert "Training recipes" not in md.read_text()  # no recipe given: nothing to name
+    recipes = {"pointpillars": {}, "pillarnet": {"optimization.lr": 0.0015}}
+    _table, (md, _js) = write_combined_report(tmp_path, scores, reports, recipes=recipes)
+    text = md.read_text()
+    assert "## Training recipes" in text and "- pillarnet: optimization.lr = 0.0015" in text
+    assert "- pointpillars: the engine's tiny config" in text
 
 
 def test_claim_numbers_read_what_the_claims_read():
@@ -190,7 +196,11 @@ def test_a_claim_that_holds_in_every_seed_says_so():
     assert out.numbers == "1 >= 0; holds in 3 of 3 seeds" and out.passed
 
 
-def test_micro_run_under_two_seeds(micro_run, tmp_path):
+def test_micro_run_under_two_seeds(micro_run, tmp_path, monkeypatch):
+    from cod_core.benchmark import plan as plan_module
+
+    # a recipe for the micro run's detector, so the summary has one to name
+    monkeypatch.setattr(plan_module, "TINY_RECIPES", {"pointpillars": {"optimization.lr": 0.002}})
     out = tmp_path / "seeds"
     result = micro_run("--detector", "pointpillars", "--seeds", "2", "--out", str(out))
     assert result.exit_code == 0, result.output
@@ -245,6 +255,7 @@ def test_micro_run_under_two_seeds(micro_run, tmp_path):
     assert summary["benchmark"] is False and "NOT the benchmark" in summary["note"]
     markdown = (out / "report.md").read_text()
     assert "NOT the benchmark" in markdown and "## Per seed" in markdown
+    assert "Training recipe of every model: optimization.lr = 0.002." in markdown
     assert markdown.count("in one pool with pointpillars-seed0, pointpillars-seed1") == 2
     assert "mean over 2 seeds" in result.output
     assert "one seed:" not in result.output

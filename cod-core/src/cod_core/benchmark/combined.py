@@ -17,17 +17,25 @@ def write_combined_report(
     reports: Mapping[str, Path],
     *,
     seeds: int = 1,
+    recipes: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> tuple[TableData, tuple[Path, Path]]:
     """``root/report.md`` and ``root/report.json`` with the CP of every detector.
 
     ``scores``: per detector, its run's scores (with ``--seeds N``, their mean over the seeds);
-    ``reports``: per detector, the ``report.json`` they come from (in ``root/<detector>/``).
+    ``reports``: per detector, the ``report.json`` they come from (in ``root/<detector>/``);
+    ``recipes``: per detector, its training recipe (``plan.TINY_RECIPES``), named in report.md
+    when the detectors were not all trained alike.
     """
+    from cod_core.benchmark.plan import recipe_line
+
     table = combined_cp_table(scores)
     if seeds > 1:
         table = replace(table, title=f"{table.title} — mean over {seeds} seeds")
     lines = ["# cod run --detector all", "", table.to_markdown(), "## Per detector", ""]
     lines += [f"- {name}: `{Path(path).with_suffix('.md')}`" for name, path in reports.items()]
+    if recipes and any(recipes.values()):
+        lines += ["", "## Training recipes", ""]
+        lines += [f"- {name}: {recipe_line(dict(r))}" for name, r in recipes.items()]
     md = atomic_write_text(root / "report.md", "\n".join(lines) + "\n")
     js = atomic_write_json(
         root / "report.json",

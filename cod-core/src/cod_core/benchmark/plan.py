@@ -196,6 +196,13 @@ def choose_recipe(settings: RunSettings) -> dict[str, Any]:
     return dict(TINY_RECIPES.get(settings.detector, {}))
 
 
+def recipe_line(recipe: dict[str, Any]) -> str:
+    """``key = value, …`` of a recipe, or what the trainings start from without one."""
+    if not recipe:
+        return "the engine's tiny config"
+    return ", ".join(f"{key} = {value}" for key, value in recipe.items())
+
+
 def detector_is_trainable(detector: str, preset: str) -> bool:
     """Whether the registered detector has parameters to train (a non-learned plugin, such as
     the example's ``bev-cluster``, has none)."""
@@ -340,7 +347,7 @@ def make_plan(settings: RunSettings, *, detector_trainable: bool = True) -> RunP
     if recipe:
         notes.append(
             f"{settings.detector}'s training recipe, every model: "
-            + ", ".join(f"{k} = {v}" for k, v in recipe.items())
+            + recipe_line(recipe)
             + " (beyond the engine's tiny config; chosen on synthetic KITTI-format data of seed 1"
             + (": these frames)" if chosen_here else ", never on these frames)")
         )

@@ -39,7 +39,7 @@ from cod_core.benchmark.claims import (
     car_bbox_ap,
     run_verdicts,
 )
-from cod_core.benchmark.plan import CLASS_NAMES
+from cod_core.benchmark.plan import CLASS_NAMES, recipe_line
 from cod_core.benchmark.report import QUICK_BANNER, package_versions
 from cod_core.benchmark.run_directory import atomic_write_json, atomic_write_text
 from cod_core.benchmark.scoring import cp_value
@@ -321,6 +321,11 @@ def write_seed_summary(
         f"data and the held-out frames are the same in every seed (data seed {s.data_seed}). The "
         "claims are judged on the mean.",
         "",
+        *(
+            [f"Training recipe of every model: {recipe_line(runs[0].plan.recipe)}.", ""]
+            if runs[0].plan.recipe
+            else []
+        ),
         "## Claims and floors",
         "",
     ]

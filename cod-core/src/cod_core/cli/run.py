@@ -237,7 +237,7 @@ def run(
             name = one.plan.settings.detector
             outputs = _finish_run(one, console, show_tables=seeds == 1)
             per_detector.setdefault(name, []).append((one, outputs))
-        detector_scores, detector_reports = {}, {}
+        detector_scores, detector_reports, detector_recipes = {}, {}, {}
         for name, finished in per_detector.items():
             if seeds > 1:
                 detector_scores[name], paths = _summarize_seeds(
@@ -249,11 +249,12 @@ def run(
                 ((one, _o),) = finished
                 detector_scores[name] = one.load_scores()
                 detector_reports[name] = one.root / "report.json"
+            detector_recipes[name] = finished[0][0].plan.recipe
         if detector == "all":
             from cod_core.benchmark.combined import write_combined_report
 
             table, paths = write_combined_report(
-                base_out, detector_scores, detector_reports, seeds=seeds
+                base_out, detector_scores, detector_reports, seeds=seeds, recipes=detector_recipes
             )
             console.print(table.to_rich())
             console.print(f"combined: {paths[0]}")
