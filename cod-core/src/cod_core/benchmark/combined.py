@@ -7,6 +7,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from cod_core.benchmark.plan import recipe_line
 from cod_core.benchmark.run_directory import atomic_write_json, atomic_write_text
 from cod_core.benchmark.tables import TableData, combined_cp_table
 
@@ -26,8 +27,6 @@ def write_combined_report(
     ``recipes``: per detector, its training recipe (``plan.TINY_RECIPES``), named in report.md
     when the detectors were not all trained alike.
     """
-    from cod_core.benchmark.plan import recipe_line
-
     table = combined_cp_table(scores)
     if seeds > 1:
         table = replace(table, title=f"{table.title} — mean over {seeds} seeds")
@@ -35,7 +34,7 @@ def write_combined_report(
     lines += [f"- {name}: `{Path(path).with_suffix('.md')}`" for name, path in reports.items()]
     if recipes and any(recipes.values()):
         lines += ["", "## Training recipes", ""]
-        lines += [f"- {name}: {recipe_line(dict(r))}" for name, r in recipes.items()]
+        lines += [f"- {name}: {recipe_line(r)}" for name, r in recipes.items()]
     md = atomic_write_text(root / "report.md", "\n".join(lines) + "\n")
     js = atomic_write_json(
         root / "report.json",

@@ -7,6 +7,7 @@ gives the same numbers on a busy and on an idle machine.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -196,7 +197,7 @@ def choose_recipe(settings: RunSettings) -> dict[str, Any]:
     return dict(TINY_RECIPES.get(settings.detector, {}))
 
 
-def recipe_line(recipe: dict[str, Any]) -> str:
+def recipe_line(recipe: Mapping[str, Any]) -> str:
     """``key = value, …`` of a recipe, or what the trainings start from without one."""
     if not recipe:
         return "the engine's tiny config"
@@ -342,9 +343,9 @@ def make_plan(settings: RunSettings, *, detector_trainable: bool = True) -> RunP
             "matching baselines use COD's 3D branch, the same non-learned detector"
         )
     recipe = choose_recipe(settings)
-    chosen_here = (settings.data_root is None and settings.dataset == "kitti"
-                   and settings.data_seed == 1)  # fmt: skip
     if recipe:
+        chosen_here = (settings.data_root is None and settings.dataset == "kitti"
+                       and settings.data_seed == 1)  # fmt: skip
         notes.append(
             f"{settings.detector}'s training recipe, every model: "
             + recipe_line(recipe)

@@ -231,7 +231,8 @@ def run(
         if len(runs) > 1:
             from cod_core.benchmark.side_by_side import train_side_by_side
 
-            # every distinct training once (one RT-DETR for the detectors without a recipe), on both slots
+            # every distinct training once, on both slots (one RT-DETR for the detectors
+            # without a recipe)
             train_side_by_side(runs)
         for one in runs:
             name = one.plan.settings.detector
