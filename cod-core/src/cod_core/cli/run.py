@@ -82,7 +82,7 @@ def _summarize_seeds(seed_runs, out: Path, console):
 
     tables, verdicts, mean, paths = write_seed_summary(out, seed_runs)
     console.print(f"[bold]mean over {len(seed_runs)} seeds[/bold]")
-    print_results(console, seed_runs[0].plan, tables, verdicts)
+    print_results(console, seed_runs[0].plan, tables, verdicts, seeds=len(seed_runs))
     return mean, paths
 
 

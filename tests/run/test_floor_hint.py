@@ -1,0 +1,54 @@
+"""The line a run prints and writes when a floor failed: the budget the floors were read after
+and the options that train longer or show how much one seed decides."""
+
+from __future__ import annotations
+
+from hand_scores import prediction as _scores
+from hand_scores import run_scores as _run
+from rich.console import Console
+
+from cod_core.benchmark.claims import kitti_verdicts
+from cod_core.benchmark.plan import RunSettings, make_plan
+from cod_core.benchmark.report import floor_hint, print_results
+
+
+def _verdicts(cod_clean_bbox: float, cod_3d: float):
+    return kitti_verdicts(_run(**{"cod-none": _scores(cod_clean_bbox, cod_3d, 0.0)}))
+
+
+def test_a_failed_floor_names_the_budget_and_the_options():
+    plan = make_plan(RunSettings(detector="pillarnet"))
+    hint = floor_hint(plan, _verdicts(59.4, 65.5))
+    assert hint is not None
+    assert hint.startswith("2 of the floors failed after 640 steps of COD (8 epochs of 160 frames)")
+    assert "--epochs N" in hint and "--seeds N" in hint
+
+    longer = make_plan(RunSettings(detector="pillarnet", epochs=12))
+    one = floor_hint(longer, _verdicts(59.4, 75.0))
+    assert one is not None and one.startswith(
+        "1 of the floors failed after 960 steps of COD (12 epochs"
+    )
+
+
+def test_no_hint_when_the_floors_hold_or_in_a_quick_run():
+    plan = make_plan(RunSettings(detector="pillarnet"))
+    assert floor_hint(plan, _verdicts(60.0, 70.0)) is None
+    quick = make_plan(RunSettings(detector="pillarnet", quick=True))
+    assert floor_hint(quick, _verdicts(10.0, 10.0)) is None
+
+
+def test_the_mean_of_several_seeds_does_not_suggest_more_seeds():
+    plan = make_plan(RunSettings(detector="pillarnet"))
+    hint = floor_hint(plan, _verdicts(59.4, 65.5), seeds=3)
+    assert hint is not None and "--epochs N" in hint and "--seeds" not in hint
+
+
+def test_the_terminal_shows_the_hint_under_the_verdicts():
+    plan = make_plan(RunSettings(detector="pillarnet"))
+    console = Console(record=True, width=400)
+    print_results(console, plan, [], _verdicts(59.4, 75.0))
+    text = console.export_text()
+    assert text.index("[FAIL] floor") < text.index("1 of the floors failed after 640 steps")
+    console = Console(record=True, width=400)
+    print_results(console, plan, [], _verdicts(61.0, 75.0))
+    assert "floors failed" not in console.export_text()
