@@ -9,7 +9,7 @@ from rich.console import Console
 
 from cod_core.benchmark.claims import kitti_verdicts
 from cod_core.benchmark.plan import RunSettings, make_plan
-from cod_core.benchmark.report import floor_hint, print_results
+from cod_core.benchmark.report import floor_hint, print_results, report_markdown
 
 
 def _verdicts(cod_clean_bbox: float, cod_3d: float):
@@ -20,13 +20,13 @@ def test_a_failed_floor_names_the_budget_and_the_options():
     plan = make_plan(RunSettings(detector="pillarnet"))
     hint = floor_hint(plan, _verdicts(59.4, 65.5))
     assert hint is not None
-    assert hint.startswith("2 of the floors failed after 640 steps of COD (8 epochs of 160 frames)")
+    assert hint.startswith("2 of 2 floors failed after 640 steps of COD (8 epochs of 160 frames)")
     assert "--epochs N" in hint and "--seeds N" in hint
 
     longer = make_plan(RunSettings(detector="pillarnet", epochs=12))
     one = floor_hint(longer, _verdicts(59.4, 75.0))
     assert one is not None and one.startswith(
-        "1 of the floors failed after 960 steps of COD (12 epochs"
+        "1 of 2 floors failed after 960 steps of COD (12 epochs"
     )
 
 
@@ -48,7 +48,33 @@ def test_the_terminal_shows_the_hint_under_the_verdicts():
     console = Console(record=True, width=400)
     print_results(console, plan, [], _verdicts(59.4, 75.0))
     text = console.export_text()
-    assert text.index("[FAIL] floor") < text.index("1 of the floors failed after 640 steps")
+    assert text.index("[FAIL] floor") < text.index("1 of 2 floors failed after 640 steps")
     console = Console(record=True, width=400)
     print_results(console, plan, [], _verdicts(61.0, 75.0))
     assert "floors failed" not in console.export_text()
+
+
+def test_with_a_data_root_only_the_steps_are_named(tmp_path):
+    plan = make_plan(RunSettings(detector="pillarnet", data_root=tmp_path))
+    hint = floor_hint(plan, _verdicts(59.4, 65.5))
+    assert hint is not None and hint.startswith("2 of 2 floors failed after 640 steps of COD:")
+    assert "epochs of" not in hint
+
+
+def test_report_md_carries_the_hint_under_the_verdicts():
+    plan = make_plan(RunSettings(detector="pillarnet"))
+    common = dict(
+        plan=plan, tables=[], timings={}, training_timings={}, data={}, versions={}, artefacts={}
+    )
+    failed = report_markdown(verdicts=_verdicts(59.4, 75.0), **common)
+    claims = failed.split("## Tables")[0]
+    assert "1 of 2 floors failed after 640 steps of COD" in claims
+    assert "floors failed" not in report_markdown(verdicts=_verdicts(61.0, 75.0), **common)
+
+
+def test_one_seed_of_several_prints_no_hint():
+    plan = make_plan(RunSettings(detector="pillarnet"))
+    console = Console(record=True, width=400)
+    print_results(console, plan, [], _verdicts(59.4, 65.5), hint=False)
+    text = console.export_text()
+    assert "[FAIL] floor" in text and "floors failed" not in text

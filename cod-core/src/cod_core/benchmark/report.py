@@ -62,18 +62,23 @@ def verdict_lines(verdicts: Sequence[Verdict]) -> list[str]:
 def floor_hint(plan: RunPlan, verdicts: Sequence[Verdict], *, seeds: int = 1) -> str | None:
     """What a user can do when a floor failed: the budget the floors were read after, and the
     options that train longer (``--epochs``) or, for one seed, show how much the seed decides
-    (``--seeds``). None when every floor held, or in a ``--quick`` run (not the benchmark)."""
-    failed = [v for v in verdicts if v.kind == "floor" and not v.passed]
+    (``--seeds``). None when every floor held, or in a ``--quick`` run (not the benchmark).
+    The epochs are named on the synthetic data only, whose train split the budget counts."""
+    floors = [v for v in verdicts if v.kind == "floor"]
+    failed = [v for v in floors if not v.passed]
     if not failed or plan.settings.quick:
         return None
     budget = plan.budget
-    epochs = budget.cod_steps * budget.batch_size / budget.train_frames
+    read_after = f"{budget.cod_steps} steps of COD"
+    if plan.settings.data_root is None:
+        epochs = budget.cod_steps * budget.batch_size / budget.train_frames
+        read_after += f" ({epochs:g} epochs of {budget.train_frames} frames)"
     seed_part = "" if seeds > 1 else "; --seeds N shows how much one training seed decides"
     return (
-        f"{len(failed)} of the floors failed after {budget.cod_steps} steps of COD "
-        f"({epochs:g} epochs of {budget.train_frames} frames): a floor also reads whether the "
-        f"trainings converged in the budget. --epochs N trains every model longer{seed_part} "
-        "(the README's 'How long PillarNet needs to train' measures it for PillarNet)."
+        f"{len(failed)} of {len(floors)} floors failed after {read_after}: a floor also reads "
+        f"whether the trainings converged in the budget. --epochs N trains every model longer"
+        f"{seed_part} (the README's 'How long PillarNet needs to train' measures it for "
+        "PillarNet)."
     )
 
 
@@ -84,9 +89,10 @@ def print_results(
     verdicts: Sequence[Verdict],
     *,
     seeds: int = 1,
+    hint: bool = True,
 ) -> None:
-    """The tables, then every claim and floor with PASS / FAIL (and :func:`floor_hint`);
-    ``seeds``: how many training seeds the verdicts are the mean of."""
+    """The tables, then every claim and floor with PASS / FAIL and, with ``hint``,
+    :func:`floor_hint`; ``seeds``: how many training seeds the verdicts are the mean of."""
     if plan.settings.quick:
         console.print(f"[bold yellow]{QUICK_BANNER}[/bold yellow]")
     for table in tables:
@@ -94,9 +100,9 @@ def print_results(
     for v, line in zip(verdicts, verdict_lines(verdicts)):
         colour = "green" if v.passed else "red"
         console.print(f"[{colour}]{line}[/{colour}]", highlight=False)
-    hint = floor_hint(plan, verdicts, seeds=seeds)
-    if hint:
-        console.print(f"[dim]{hint}[/dim]", highlight=False)
+    line = floor_hint(plan, verdicts, seeds=seeds) if hint else None
+    if line:
+        console.print(f"[dim]{line}[/dim]", highlight=False)
 
 
 def report_markdown(

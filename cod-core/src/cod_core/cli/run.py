@@ -70,7 +70,8 @@ def _finish_run(run, console, *, show_tables: bool = True):
     verdicts = [Verdict.from_dict(c) for c in report["claims"]]
     if not show_tables:
         console.print(f"[bold]seed {run.plan.settings.seed}[/bold] ({run.root})")
-    print_results(console, run.plan, tables if show_tables else [], verdicts)
+    # one seed of --seeds N: the hint comes once, under the mean's verdicts
+    print_results(console, run.plan, tables if show_tables else [], verdicts, hint=show_tables)
     return outputs
 
 
