@@ -45,6 +45,11 @@ class Budget:
     batch_size: int
     gallery_frames: int = 4
 
+    @property
+    def cod_epochs(self) -> float:
+        """Passes of COD's steps over the train split (the inverse of :meth:`scaled_to_epochs`)."""
+        return self.cod_steps * self.batch_size / self.train_frames
+
     def scaled_to_epochs(self, epochs: int) -> Budget:
         """The same budget with every model trained for ``epochs`` passes over the train split."""
         steps = max(1, -(-epochs * self.train_frames // self.batch_size))

@@ -71,8 +71,7 @@ def floor_hint(plan: RunPlan, verdicts: Sequence[Verdict], *, seeds: int = 1) ->
     budget = plan.budget
     read_after = f"{budget.cod_steps} steps of COD"
     if plan.settings.data_root is None:
-        epochs = budget.cod_steps * budget.batch_size / budget.train_frames
-        read_after += f" ({epochs:g} epochs of {budget.train_frames} frames)"
+        read_after += f" ({budget.cod_epochs:g} epochs of {budget.train_frames} frames)"
     seed_part = "" if seeds > 1 else "; --seeds N shows how much one training seed decides"
     return (
         f"{len(failed)} of {len(floors)} floors failed after {read_after}: a floor also reads "
@@ -80,6 +79,13 @@ def floor_hint(plan: RunPlan, verdicts: Sequence[Verdict], *, seeds: int = 1) ->
         f"{seed_part} (the README's 'How long PillarNet needs to train' measures it for "
         "PillarNet)."
     )
+
+
+def claims_markdown(plan: RunPlan, verdicts: Sequence[Verdict], *, seeds: int = 1) -> list[str]:
+    """report.md's lines under "## Claims and floors": every verdict, then :func:`floor_hint`."""
+    lines = [f"- **{v.label}** ({v.kind}) {v.statement}: {v.numbers}" for v in verdicts]
+    hint = floor_hint(plan, verdicts, seeds=seeds)
+    return lines + (["", hint] if hint else [])
 
 
 def print_results(
@@ -129,10 +135,7 @@ def report_markdown(
     if s.quick:
         out += [f"> **{QUICK_BANNER}**", ""]
     out += ["## Claims and floors", ""]
-    out += [f"- **{v.label}** ({v.kind}) {v.statement}: {v.numbers}" for v in verdicts]
-    hint = floor_hint(plan, verdicts)
-    if hint:
-        out += ["", hint]
+    out += claims_markdown(plan, verdicts)
     out += ["", "## Tables", ""]
     for table in tables:
         out += [table.to_markdown()]

@@ -40,7 +40,7 @@ from cod_core.benchmark.claims import (
     run_verdicts,
 )
 from cod_core.benchmark.plan import CLASS_NAMES, recipe_line
-from cod_core.benchmark.report import QUICK_BANNER, floor_hint, package_versions
+from cod_core.benchmark.report import QUICK_BANNER, claims_markdown, package_versions
 from cod_core.benchmark.run_directory import atomic_write_json, atomic_write_text
 from cod_core.benchmark.scoring import cp_value
 from cod_core.benchmark.stages import SettingsMismatchError
@@ -329,10 +329,7 @@ def write_seed_summary(
         "## Claims and floors",
         "",
     ]
-    lines += [f"- **{v.label}** ({v.kind}) {v.statement}: {v.numbers}" for v in verdicts]
-    hint = floor_hint(runs[0].plan, verdicts, seeds=len(runs))
-    if hint:
-        lines += ["", hint]
+    lines += claims_markdown(runs[0].plan, verdicts, seeds=len(runs))
     lines += ["", "## Tables", ""] + [t.to_markdown() for t in tables]
     lines += ["## Per seed", "", "| seed | report | " + " | ".join(_STAGES) + " | trained |",
               "|---|---|" + "---:|" * len(_STAGES) + "---|"]  # fmt: skip
