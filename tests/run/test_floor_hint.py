@@ -17,34 +17,39 @@ def _verdicts(cod_clean_bbox: float, cod_3d: float):
 
 
 def test_a_failed_floor_names_the_budget_and_the_options():
-    plan = make_plan(RunSettings(detector="pillarnet"))
+    plan = make_plan(RunSettings(detector="pointpillars"))
     hint = floor_hint(plan, _verdicts(59.4, 65.5))
     assert hint is not None
     assert hint.startswith("2 of 2 floors failed after 640 steps of COD (8 epochs of 160 frames)")
     assert "--epochs N" in hint and "--seeds N" in hint
 
-    longer = make_plan(RunSettings(detector="pillarnet", epochs=12))
+    longer = make_plan(RunSettings(detector="pointpillars", epochs=12))
     one = floor_hint(longer, _verdicts(59.4, 75.0))
     assert one is not None and one.startswith(
         "1 of 2 floors failed after 960 steps of COD (12 epochs"
     )
+    # PillarNet's default run trains 12 epochs (plan.TINY_EPOCHS), and its hint says so
+    pillarnet = floor_hint(make_plan(RunSettings(detector="pillarnet")), _verdicts(59.4, 65.5))
+    assert pillarnet is not None and pillarnet.startswith(
+        "2 of 2 floors failed after 960 steps of COD (12 epochs of 160 frames)"
+    )
 
 
 def test_no_hint_when_the_floors_hold_or_in_a_quick_run():
-    plan = make_plan(RunSettings(detector="pillarnet"))
+    plan = make_plan(RunSettings(detector="pointpillars"))
     assert floor_hint(plan, _verdicts(60.0, 70.0)) is None
-    quick = make_plan(RunSettings(detector="pillarnet", quick=True))
+    quick = make_plan(RunSettings(detector="pointpillars", quick=True))
     assert floor_hint(quick, _verdicts(10.0, 10.0)) is None
 
 
 def test_the_mean_of_several_seeds_does_not_suggest_more_seeds():
-    plan = make_plan(RunSettings(detector="pillarnet"))
+    plan = make_plan(RunSettings(detector="pointpillars"))
     hint = floor_hint(plan, _verdicts(59.4, 65.5), seeds=3)
     assert hint is not None and "--epochs N" in hint and "--seeds" not in hint
 
 
 def test_the_terminal_shows_the_hint_under_the_verdicts():
-    plan = make_plan(RunSettings(detector="pillarnet"))
+    plan = make_plan(RunSettings(detector="pointpillars"))
     console = Console(record=True, width=400)
     print_results(console, plan, [], _verdicts(59.4, 75.0))
     text = console.export_text()
@@ -55,14 +60,14 @@ def test_the_terminal_shows_the_hint_under_the_verdicts():
 
 
 def test_with_a_data_root_only_the_steps_are_named(tmp_path):
-    plan = make_plan(RunSettings(detector="pillarnet", data_root=tmp_path))
+    plan = make_plan(RunSettings(detector="pointpillars", data_root=tmp_path))
     hint = floor_hint(plan, _verdicts(59.4, 65.5))
     assert hint is not None and hint.startswith("2 of 2 floors failed after 640 steps of COD:")
     assert "epochs of" not in hint
 
 
 def test_report_md_carries_the_hint_under_the_verdicts():
-    plan = make_plan(RunSettings(detector="pillarnet"))
+    plan = make_plan(RunSettings(detector="pointpillars"))
     common = dict(
         plan=plan, tables=[], timings={}, training_timings={}, data={}, versions={}, artefacts={}
     )
@@ -73,7 +78,7 @@ def test_report_md_carries_the_hint_under_the_verdicts():
 
 
 def test_one_seed_of_several_prints_no_hint():
-    plan = make_plan(RunSettings(detector="pillarnet"))
+    plan = make_plan(RunSettings(detector="pointpillars"))
     console = Console(record=True, width=400)
     print_results(console, plan, [], _verdicts(59.4, 65.5), hint=False)
     text = console.export_text()

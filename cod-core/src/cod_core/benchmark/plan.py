@@ -73,7 +73,7 @@ class Budget:
 #: margin than at 1200; under six training seeds there every claim and both floors hold on the
 #: mean, with PillarNet's recipe (``TINY_RECIPES``) and without, while some single trainings do
 #: not converge in 640 steps (README, "How the recipe was chosen"). Never set on the reported
-#: frames.
+#: frames. PillarNet's runs train 12 epochs instead (``TINY_EPOCHS``).
 BUDGETS: dict[str, Budget] = {
     "tiny": Budget(
         train_frames=160,
@@ -106,6 +106,15 @@ BUDGETS: dict[str, Budget] = {
 #: floors 64.1 and 71.8 against 62.9 and 70.4; the detector trained alone no longer collapsed in
 #: any seed (Car 3D AP 67.6-75.7 against 25.1-78.1). README, "How the recipe was chosen".
 TINY_RECIPES: dict[str, dict[str, Any]] = {"pillarnet": {"optimization.lr": 1.5e-3}}
+#: Epochs of one detector's ``tiny`` runs (not ``--quick``) when ``--epochs`` is not given, for a
+#: detector whose trainings do not converge in the 8 epochs of ``BUDGETS["tiny"]``; every model
+#: of the run (COD, the detector alone, the separate RT-DETR) gets the same steps. pillarnet: 12
+#: epochs (960 steps). Chosen on synthetic data of seed 1 only, never on the reported frames, by
+#: the recipe's rule: ``cod run --detector pillarnet --data-seed 1 --epochs 12 --seeds 6`` passed
+#: every claim and floor on the mean, the floors (73.6 and 78.1) in 6 and 5 of 6 seeds against
+#: 640 steps' 4 and 4 of 6 (64.1 and 71.8). About 7.5 minutes on the 2.45-GHz machine. README,
+#: "How long PillarNet needs to train".
+TINY_EPOCHS: dict[str, int] = {"pillarnet": 12}
 #: Epochs of the GPU path (``--preset kitti``) when ``--epochs`` is not given.
 KITTI_DEFAULT_EPOCHS = 80
 
@@ -183,7 +192,8 @@ class RunPlan:
 
 
 def choose_budget(settings: RunSettings) -> Budget:
-    """The budget of ``settings``: the preset's (or ``quick``), scaled to ``--epochs`` if given."""
+    """The budget of ``settings``: the preset's (or ``quick``), scaled to ``--epochs`` if given,
+    else to the detector's ``TINY_EPOCHS`` entry in a ``tiny`` run."""
     if settings.quick:
         budget = BUDGETS["quick"]
     else:
@@ -191,7 +201,20 @@ def choose_budget(settings: RunSettings) -> Budget:
     epochs = settings.epochs
     if epochs is None and settings.preset == "kitti" and not settings.quick:
         epochs = KITTI_DEFAULT_EPOCHS
+    if uses_tiny_epochs(settings):
+        epochs = TINY_EPOCHS[settings.detector]
     return budget if epochs is None else budget.scaled_to_epochs(epochs)
+
+
+def uses_tiny_epochs(settings: RunSettings) -> bool:
+    """Whether the run trains the detector's ``TINY_EPOCHS`` (``tiny``, no ``--epochs``, not
+    ``--quick``)."""
+    return (
+        settings.preset == "tiny"
+        and not settings.quick
+        and settings.epochs is None
+        and settings.detector in TINY_EPOCHS
+    )
 
 
 def choose_recipe(settings: RunSettings) -> dict[str, Any]:
@@ -348,14 +371,23 @@ def make_plan(settings: RunSettings, *, detector_trainable: bool = True) -> RunP
             "matching baselines use COD's 3D branch, the same non-learned detector"
         )
     recipe = choose_recipe(settings)
+    chosen_here = (settings.data_root is None and settings.dataset == "kitti"
+                   and settings.data_seed == 1)  # fmt: skip
+    where_chosen = "chosen on synthetic KITTI-format data of seed 1" + (
+        ": these frames)" if chosen_here else ", never on these frames)"
+    )
     if recipe:
-        chosen_here = (settings.data_root is None and settings.dataset == "kitti"
-                       and settings.data_seed == 1)  # fmt: skip
         notes.append(
             f"{settings.detector}'s training recipe, every model: "
             + recipe_line(recipe)
-            + " (beyond the engine's tiny config; chosen on synthetic KITTI-format data of seed 1"
-            + (": these frames)" if chosen_here else ", never on these frames)")
+            + " (beyond the engine's tiny config; "
+            + where_chosen
+        )
+    if uses_tiny_epochs(settings):
+        notes.append(
+            f"{settings.detector}'s training length, every model: {budget.cod_epochs:g} epochs "
+            f"({budget.cod_steps} steps; the tiny preset's other detectors train "
+            f"{BUDGETS['tiny'].cod_epochs:g}; " + where_chosen
         )
     return RunPlan(
         settings=settings,

@@ -108,7 +108,7 @@ def _summarize_seeds(seed_runs, out: Path, console):
     "--epochs",
     type=click.IntRange(min=1),
     default=None,
-    help="epochs per model (default: the preset's step budget)",
+    help="epochs per model (default: the preset's step budget; tiny: 8, pillarnet 12)",
 )
 @click.option(
     "--out",
