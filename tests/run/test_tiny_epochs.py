@@ -5,6 +5,7 @@ untouched; report.md's notes name it; and a run folder trained for another lengt
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -54,6 +55,11 @@ def test_the_note_names_the_length_and_whether_these_frames_chose_it():
     tuned = make_plan(RunSettings(detector="pillarnet", data_seed=1))
     (note,) = [n for n in tuned.notes if "length" in n]
     assert "seed 1: these frames" in note
+    # the epochs count the synthetic train split: a --data-root run is told its steps only
+    real = make_plan(RunSettings(detector="pillarnet", data_root=Path("/data/kitti")))
+    (note,) = [n for n in real.notes if "length" in n]
+    assert note.startswith("pillarnet's training length, every model: 960 steps (")
+    assert "epochs" not in note and "train 640;" in note
 
 
 def test_a_run_folder_trained_for_the_old_length_is_refused(tmp_path):

@@ -384,10 +384,16 @@ def make_plan(settings: RunSettings, *, detector_trainable: bool = True) -> RunP
             + where_chosen
         )
     if uses_tiny_epochs(settings):
+        tiny = BUDGETS["tiny"]
+        # epochs count the synthetic train split; a --data-root run is told its steps only
+        if settings.data_root is None:
+            length = f"{budget.cod_epochs:g} epochs ({budget.cod_steps} steps; "
+            others = f"{tiny.cod_epochs:g}"
+        else:
+            length, others = f"{budget.cod_steps} steps (", f"{tiny.cod_steps}"
         notes.append(
-            f"{settings.detector}'s training length, every model: {budget.cod_epochs:g} epochs "
-            f"({budget.cod_steps} steps; the tiny preset's other detectors train "
-            f"{BUDGETS['tiny'].cod_epochs:g}; " + where_chosen
+            f"{settings.detector}'s training length, every model: {length}the tiny preset's "
+            f"other detectors train {others}; " + where_chosen
         )
     return RunPlan(
         settings=settings,
