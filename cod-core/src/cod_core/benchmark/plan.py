@@ -112,8 +112,9 @@ TINY_RECIPES: dict[str, dict[str, Any]] = {"pillarnet": {"optimization.lr": 1.5e
 #: epochs (960 steps). Chosen on synthetic data of seed 1 only, never on the reported frames, by
 #: the recipe's rule: ``cod run --detector pillarnet --data-seed 1 --epochs 12 --seeds 6`` passed
 #: every claim and floor on the mean, the floors (73.6 and 78.1) in 6 and 5 of 6 seeds against
-#: 640 steps' 4 and 4 of 6 (64.1 and 71.8). About 7.5 minutes on the 2.45-GHz machine. README,
-#: "How long PillarNet needs to train".
+#: 640 steps' 4 and 4 of 6 (64.1 and 71.8). The default run then took 527 s fresh on a 2-core
+#: EPYC at 2.45 GHz (302 s at 640 steps); an estimated 14-22 minutes on the 2.0-GHz one above.
+#: README, "How long PillarNet needs to train" and "How long it takes".
 TINY_EPOCHS: dict[str, int] = {"pillarnet": 12}
 #: Epochs of the GPU path (``--preset kitti``) when ``--epochs`` is not given.
 KITTI_DEFAULT_EPOCHS = 80
