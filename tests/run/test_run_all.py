@@ -1,6 +1,7 @@
 """``cod run --detector all``: one pool of trainings over the detectors, the separate RT-DETR
-trained once and copied into every run whose config is the same (a detector's recipe can make
-it another training), and the combined CP table (paper Table V)."""
+trained once and copied into every run whose config is the same (a detector's recipe or its
+length in plan.TINY_EPOCHS can make it another training), and the combined CP table (paper
+Table V)."""
 
 from __future__ import annotations
 

@@ -102,6 +102,15 @@ def test_runs_of_one_detector_are_named_by_seed_and_the_combined_title_says_mean
     text = md.read_text()
     assert "## Training recipes" in text and "- pillarnet: optimization.lr = 0.0015" in text
     assert "- pointpillars: the engine's tiny config" in text
+    assert "Training length" not in text  # no steps given: nothing to name
+    same = {"pointpillars": 640, "pillarnet": 640}
+    _table, (md, _js) = write_combined_report(tmp_path, scores, reports, steps=same)
+    assert "Training length" not in md.read_text()  # trained alike: nothing to name
+    lengths = {"pointpillars": 640, "pillarnet": 960}
+    _table, (md, _js) = write_combined_report(tmp_path, scores, reports, steps=lengths)
+    text = md.read_text()
+    assert "## Training length" in text and "- pillarnet: 960 steps" in text
+    assert "- pointpillars: 640 steps" in text
 
 
 def test_claim_numbers_read_what_the_claims_read():

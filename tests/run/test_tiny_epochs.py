@@ -51,7 +51,7 @@ def test_other_detectors_and_explicit_epochs_keep_their_budget():
 def test_the_note_names_the_length_and_whether_these_frames_chose_it():
     (note,) = [n for n in make_plan(RunSettings(detector="pillarnet")).notes if "length" in n]
     assert note.startswith("pillarnet's training length, every model: 12 epochs (960 steps;")
-    assert "other detectors train 8" in note and "never on these frames" in note
+    assert "other detectors train 8 epochs;" in note and "never on these frames" in note
     tuned = make_plan(RunSettings(detector="pillarnet", data_seed=1))
     (note,) = [n for n in tuned.notes if "length" in n]
     assert "seed 1: these frames" in note
@@ -59,7 +59,7 @@ def test_the_note_names_the_length_and_whether_these_frames_chose_it():
     real = make_plan(RunSettings(detector="pillarnet", data_root=Path("/data/kitti")))
     (note,) = [n for n in real.notes if "length" in n]
     assert note.startswith("pillarnet's training length, every model: 960 steps (")
-    assert "epochs" not in note and "train 640;" in note
+    assert "epochs" not in note and "train 640 steps;" in note
 
 
 def test_a_run_folder_trained_for_the_old_length_is_refused(tmp_path):
@@ -67,7 +67,10 @@ def test_a_run_folder_trained_for_the_old_length_is_refused(tmp_path):
     old = plan.to_dict()
     old["budget"] = {**old["budget"], "cod_steps": 640, "image_steps": 640, "lidar_steps": 640}
     (tmp_path / "run.json").write_text(json.dumps(old))
-    with pytest.raises(SettingsMismatchError, match="budget differ"):
+    with pytest.raises(
+        SettingsMismatchError,
+        match=r"another budget \(640 steps per model, this version's default is 960\)",
+    ):
         BenchmarkRun(plan=plan, root=tmp_path, resume=False).check_settings()
     (tmp_path / "run.json").write_text(json.dumps(plan.to_dict()))
     BenchmarkRun(plan=plan, root=tmp_path, resume=False).check_settings()

@@ -19,13 +19,15 @@ def write_combined_report(
     *,
     seeds: int = 1,
     recipes: Mapping[str, Mapping[str, Any]] | None = None,
+    steps: Mapping[str, int] | None = None,
 ) -> tuple[TableData, tuple[Path, Path]]:
     """``root/report.md`` and ``root/report.json`` with the CP of every detector.
 
     ``scores``: per detector, its run's scores (with ``--seeds N``, their mean over the seeds);
     ``reports``: per detector, the ``report.json`` they come from (in ``root/<detector>/``);
     ``recipes``: per detector, its training recipe (``plan.TINY_RECIPES``), named in report.md
-    when the detectors were not all trained alike.
+    when the detectors were not all trained alike; ``steps``: per detector, the optimizer steps of
+    each of its models (``plan.TINY_EPOCHS`` gives one detector more), named when they differ.
     """
     table = combined_cp_table(scores)
     if seeds > 1:
@@ -35,6 +37,9 @@ def write_combined_report(
     if recipes and any(recipes.values()):
         lines += ["", "## Training recipes", ""]
         lines += [f"- {name}: {recipe_line(r)}" for name, r in recipes.items()]
+    if steps and len(set(steps.values())) > 1:
+        lines += ["", "## Training length (optimizer steps of each model)", ""]
+        lines += [f"- {name}: {n} steps" for name, n in steps.items()]
     md = atomic_write_text(root / "report.md", "\n".join(lines) + "\n")
     js = atomic_write_json(
         root / "report.json",

@@ -68,12 +68,8 @@ class Budget:
 #: tiny: every model gets the same number of steps, so that "COD vs the detector trained alone"
 #: and "COD vs a separate RT-DETR" compare equal training. 640 steps (8 epochs of the 160 frames)
 #: is what fits the issue's 15 minutes on a 2-core AMD EPYC at 2.0 GHz (COD 1.13 s/step beside the
-#: other trainings; 1200 steps took 28.5 minutes there). Checked on a synthetic set of another
-#: seed (``--data-seed 1``): every claim and floor held at 640 steps in training seed 0, with less
-#: margin than at 1200; under six training seeds there every claim and both floors hold on the
-#: mean, with PillarNet's recipe (``TINY_RECIPES``) and without, while some single trainings do
-#: not converge in 640 steps (README, "How the recipe was chosen"). Never set on the reported
-#: frames. PillarNet's runs train 12 epochs instead (``TINY_EPOCHS``).
+#: other trainings; 1200 steps took 28.5 minutes there). Checked on data of seed 1 only, never on
+#: the reported frames (README, "How the recipe was chosen"). PillarNet trains 12 (``TINY_EPOCHS``).
 BUDGETS: dict[str, Budget] = {
     "tiny": Budget(
         train_frames=160,
@@ -106,15 +102,14 @@ BUDGETS: dict[str, Budget] = {
 #: floors 64.1 and 71.8 against 62.9 and 70.4; the detector trained alone no longer collapsed in
 #: any seed (Car 3D AP 67.6-75.7 against 25.1-78.1). README, "How the recipe was chosen".
 TINY_RECIPES: dict[str, dict[str, Any]] = {"pillarnet": {"optimization.lr": 1.5e-3}}
-#: Epochs of one detector's ``tiny`` runs (not ``--quick``) when ``--epochs`` is not given, for a
-#: detector whose trainings do not converge in the 8 epochs of ``BUDGETS["tiny"]``; every model
-#: of the run (COD, the detector alone, the separate RT-DETR) gets the same steps. pillarnet: 12
-#: epochs (960 steps). Chosen on synthetic data of seed 1 only, never on the reported frames, by
-#: the recipe's rule: ``cod run --detector pillarnet --data-seed 1 --epochs 12 --seeds 6`` passed
-#: every claim and floor on the mean, the floors (73.6 and 78.1) in 6 and 5 of 6 seeds against
-#: 640 steps' 4 and 4 of 6 (64.1 and 71.8). The default run then took 527 s fresh on a 2-core
-#: EPYC at 2.45 GHz (302 s at 640 steps); an estimated 14-22 minutes on the 2.0-GHz one above.
-#: README, "How long PillarNet needs to train" and "How long it takes".
+#: Epochs of one detector's ``tiny`` runs (not ``--quick``) without ``--epochs``, where a study
+#: found the 8 epochs of ``BUDGETS["tiny"]`` too few; every model of the run gets them (an explicit
+#: ``--epochs 12`` trains the same steps but is another setting in ``run.json``). pillarnet: 12
+#: epochs (960 steps), chosen on synthetic data of seed 1 only by the recipe's rule: ``cod run
+#: --detector pillarnet --data-seed 1 --epochs 12 --seeds 6`` passed every claim and floor on the
+#: mean, the floors (73.6, 78.1) in 6 and 5 of 6 seeds against 640 steps' 4 and 4 (64.1, 71.8).
+#: Default run: 527 s fresh on a 2-core EPYC at 2.45 GHz (302 s at 640 steps); an estimated 17-26
+#: minutes on the 2.0-GHz one above. README, "How long PillarNet needs to train".
 TINY_EPOCHS: dict[str, int] = {"pillarnet": 12}
 #: Epochs of the GPU path (``--preset kitti``) when ``--epochs`` is not given.
 KITTI_DEFAULT_EPOCHS = 80
@@ -389,9 +384,9 @@ def make_plan(settings: RunSettings, *, detector_trainable: bool = True) -> RunP
         # epochs count the synthetic train split; a --data-root run is told its steps only
         if settings.data_root is None:
             length = f"{budget.cod_epochs:g} epochs ({budget.cod_steps} steps; "
-            others = f"{tiny.cod_epochs:g}"
+            others = f"{tiny.cod_epochs:g} epochs"
         else:
-            length, others = f"{budget.cod_steps} steps (", f"{tiny.cod_steps}"
+            length, others = f"{budget.cod_steps} steps (", f"{tiny.cod_steps} steps"
         notes.append(
             f"{settings.detector}'s training length, every model: {length}the tiny preset's "
             f"other detectors train {others}; " + where_chosen

@@ -2,10 +2,11 @@
 
 Run one after the other, four detectors' runs would each train the same separate RT-DETR (its
 engine config does not depend on the 3D detector, unless a detector's recipe in
-``plan.TINY_RECIPES`` reaches it: then it is a training of its own), and each run's second slot
-would idle once its short trainings are done. Pooled, every distinct training runs once, longest first, on the
-two slots; a run whose training another run already has takes a copy of that checkpoint (its
-folder stays complete on its own) and its report says where it was trained.
+``plan.TINY_RECIPES`` or its length in ``plan.TINY_EPOCHS`` reaches it: then it is a training of
+its own), and each run's second slot would idle once its short trainings are done. Pooled, every
+distinct training runs once, longest first, on the two slots; a run whose training another run
+already has takes a copy of that checkpoint (its folder stays complete on its own) and its report
+says where it was trained.
 """
 
 from __future__ import annotations

@@ -79,12 +79,20 @@ class BenchmarkRun:
                 ) from None
             # a setting added after the run was made reads as its default (what the run used)
             found_settings = {**SETTING_DEFAULTS, **found.get("settings", {})}
-            if found_settings != wanted["settings"] or found.get("budget") != wanted["budget"]:
+            if found_settings != wanted["settings"]:
                 diff = sorted(
                     k for k in wanted["settings"] if found_settings.get(k) != wanted["settings"][k]
-                ) or ["budget"]
+                )
                 raise SettingsMismatchError(
                     f"holds a run with other settings ({', '.join(diff)} differ); use another --out",
+                    path=path,
+                )
+            if found.get("budget") != wanted["budget"]:
+                # the same options, another default budget (e.g. a detector's TINY_EPOCHS)
+                steps = (found.get("budget") or {}).get("cod_steps", "?")
+                raise SettingsMismatchError(
+                    f"holds a run with another budget ({steps} steps per model, this version's "
+                    f"default is {wanted['budget']['cod_steps']}); use another --out",
                     path=path,
                 )
             # a run.json from before recipes existed was trained with the engine's defaults

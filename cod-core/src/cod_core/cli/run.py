@@ -108,7 +108,7 @@ def _summarize_seeds(seed_runs, out: Path, console):
     "--epochs",
     type=click.IntRange(min=1),
     default=None,
-    help="epochs per model (default: the preset's step budget; tiny: 8, pillarnet 12)",
+    help="epochs per model (default: tiny 8, pillarnet's tiny 12; kitti 80)",
 )
 @click.option(
     "--out",
@@ -233,13 +233,13 @@ def run(
             from cod_core.benchmark.side_by_side import train_side_by_side
 
             # every distinct training once, on both slots (one RT-DETR for the detectors
-            # without a recipe)
+            # trained alike: without a recipe or a length of their own)
             train_side_by_side(runs)
         for one in runs:
             name = one.plan.settings.detector
             outputs = _finish_run(one, console, show_tables=seeds == 1)
             per_detector.setdefault(name, []).append((one, outputs))
-        detector_scores, detector_reports, detector_recipes = {}, {}, {}
+        detector_scores, detector_reports, detector_recipes, detector_steps = {}, {}, {}, {}
         for name, finished in per_detector.items():
             if seeds > 1:
                 detector_scores[name], paths = _summarize_seeds(
@@ -252,11 +252,17 @@ def run(
                 detector_scores[name] = one.load_scores()
                 detector_reports[name] = one.root / "report.json"
             detector_recipes[name] = finished[0][0].plan.recipe
+            detector_steps[name] = finished[0][0].plan.budget.cod_steps
         if detector == "all":
             from cod_core.benchmark.combined import write_combined_report
 
             table, paths = write_combined_report(
-                base_out, detector_scores, detector_reports, seeds=seeds, recipes=detector_recipes
+                base_out,
+                detector_scores,
+                detector_reports,
+                seeds=seeds,
+                recipes=detector_recipes,
+                steps=detector_steps,
             )
             console.print(table.to_rich())
             console.print(f"combined: {paths[0]}")
