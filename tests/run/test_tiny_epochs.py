@@ -74,3 +74,18 @@ def test_a_run_folder_trained_for_the_old_length_is_refused(tmp_path):
         BenchmarkRun(plan=plan, root=tmp_path, resume=False).check_settings()
     (tmp_path / "run.json").write_text(json.dumps(plan.to_dict()))
     BenchmarkRun(plan=plan, root=tmp_path, resume=False).check_settings()
+
+
+def test_under_all_a_longer_detector_trains_its_own_rt_detr(tmp_path, monkeypatch):
+    """--detector all shares one separate RT-DETR among detectors trained alike; PillarNet's
+    length alone (its recipe set aside) makes its RT-DETR a training of its own."""
+    from cod_core.benchmark import plan as plan_module
+    from cod_core.benchmark.side_by_side import training_key
+
+    monkeypatch.setattr(plan_module, "TINY_RECIPES", {})
+    runs = {
+        name: BenchmarkRun(plan=make_plan(RunSettings(detector=name)), root=tmp_path / name)
+        for name in ("pointpillars", "second", "pillarnet")
+    }
+    keys = {name: training_key(run, run.plan.training("image"), DATA) for name, run in runs.items()}
+    assert keys["pointpillars"] == keys["second"] != keys["pillarnet"]
