@@ -102,14 +102,11 @@ BUDGETS: dict[str, Budget] = {
 #: floors 64.1 and 71.8 against 62.9 and 70.4; the detector trained alone no longer collapsed in
 #: any seed (Car 3D AP 67.6-75.7 against 25.1-78.1). README, "How the recipe was chosen".
 TINY_RECIPES: dict[str, dict[str, Any]] = {"pillarnet": {"optimization.lr": 1.5e-3}}
-#: Epochs of one detector's ``tiny`` runs (not ``--quick``) without ``--epochs``, where a study
-#: found the 8 epochs of ``BUDGETS["tiny"]`` too few; every model of the run gets them (an explicit
-#: ``--epochs 12`` trains the same steps but is another setting in ``run.json``). pillarnet: 12
-#: epochs (960 steps), chosen on synthetic data of seed 1 only by the recipe's rule: ``cod run
-#: --detector pillarnet --data-seed 1 --epochs 12 --seeds 6`` passed every claim and floor on the
-#: mean, the floors (73.6, 78.1) in 6 and 5 of 6 seeds against 640 steps' 4 and 4 (64.1, 71.8).
-#: Default run: 527 s fresh on a 2-core EPYC at 2.45 GHz (302 s at 640 steps); an estimated 17-26
-#: minutes on the 2.0-GHz one above. README, "How long PillarNet needs to train".
+#: Epochs of a detector's ``tiny`` runs (not ``--quick``) without ``--epochs``, for every model;
+#: an explicit ``--epochs 12`` trains the same steps but is another setting in ``run.json``.
+#: pillarnet: 12 (960 steps), chosen on synthetic data of seed 1 only by the recipe's rule (``cod
+#: run --detector pillarnet --data-seed 1 --epochs 12 --seeds 6``: floors held in 6 and 5 of 6 seeds
+#: against 640 steps' 4 and 4). README, "How long PillarNet needs to train" and "How long it takes".
 TINY_EPOCHS: dict[str, int] = {"pillarnet": 12}
 #: Epochs of the GPU path (``--preset kitti``) when ``--epochs`` is not given.
 KITTI_DEFAULT_EPOCHS = 80
@@ -194,12 +191,19 @@ def choose_budget(settings: RunSettings) -> Budget:
         budget = BUDGETS["quick"]
     else:
         budget = BUDGETS.get(settings.preset, BUDGETS["tiny"])
-    epochs = settings.epochs
-    if epochs is None and settings.preset == "kitti" and not settings.quick:
-        epochs = KITTI_DEFAULT_EPOCHS
-    if uses_tiny_epochs(settings):
-        epochs = TINY_EPOCHS[settings.detector]
+    epochs = settings.epochs if settings.epochs is not None else default_epochs(settings)
     return budget if epochs is None else budget.scaled_to_epochs(epochs)
+
+
+def default_epochs(settings: RunSettings) -> int | None:
+    """Epochs of a run without ``--epochs``: the GPU path's ``KITTI_DEFAULT_EPOCHS``, or the
+    detector's ``TINY_EPOCHS`` entry in a ``tiny`` run; None keeps the preset's step budget (and
+    ``--quick``'s)."""
+    if settings.quick:
+        return None
+    if settings.preset == "kitti":
+        return KITTI_DEFAULT_EPOCHS
+    return TINY_EPOCHS.get(settings.detector)
 
 
 def uses_tiny_epochs(settings: RunSettings) -> bool:
@@ -207,9 +211,8 @@ def uses_tiny_epochs(settings: RunSettings) -> bool:
     ``--quick``)."""
     return (
         settings.preset == "tiny"
-        and not settings.quick
         and settings.epochs is None
-        and settings.detector in TINY_EPOCHS
+        and default_epochs(settings) is not None
     )
 
 
