@@ -152,3 +152,30 @@ def test_default_training_keeps_one_draw_per_frame(synthetic_kitti):
     )  # fmt: skip
     dataset = build_dataset(config, "train", train=True)
     assert dataset.noise_per_epoch is False and dataset._kept is None
+
+
+@pytest.mark.parametrize("train", [True, False])
+def test_the_given_crop_reaches_training_only(synthetic_kitti, train):
+    """``data.train_crop = "given"``: a training frame's points are the noise-free crop while its
+    ``calib_used`` is noisy; evaluation, and training by default, crop through ``calib_used``."""
+    from cod_core.engine import load_run_config
+    from cod_core.engine.data import build_dataset
+
+    base = ['data.dataset="kitti"', f'data.root="{synthetic_kitti}"',
+            'data.calibration_noise="rot=0.05"']  # fmt: skip
+    given = build_dataset(
+        load_run_config("tiny", overrides=[*base, 'data.train_crop="given"']), "train", train=train
+    )
+    default = build_dataset(load_run_config("tiny", overrides=base), "train", train=train)
+    clean = KittiDataset(synthetic_kitti, "train", fov_only=True)
+    assert given.describe()["crop_calibration"] == ("given" if train else "used")
+    assert default.describe()["crop_calibration"] == "used"
+    moved = 0
+    for i in range(len(clean)):
+        a, b, c = given[i], default[i], clean[i]
+        assert not np.allclose(a.calib_used.Tr_velo_to_cam, a.calib.Tr_velo_to_cam)
+        np.testing.assert_array_equal(a.calib_used.Tr_velo_to_cam, b.calib_used.Tr_velo_to_cam)
+        if train:
+            np.testing.assert_array_equal(a.points, c.points)
+        moved += b.points.shape != c.points.shape
+    assert moved > 0  # 0.05 rad moves the noisy crop's edge past some points

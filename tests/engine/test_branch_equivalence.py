@@ -32,3 +32,21 @@ def test_a_lidar_training_of_the_cod_config_holds_the_cod_3d_branch(run_config, 
     clean = run_config(*common, 'data.calibration_noise="none"', kind="lidar")
     other = compare_branch(cod, _weights(train(clean, out_dir=tmp_path / "clean", progress=False)))
     assert other["equal"] < other["tensors"] and other["max_abs_difference"] > 0.0
+
+
+def test_with_the_given_crop_cod_trained_with_noise_holds_the_detector_alone_weights(
+    run_config, tmp_path
+):
+    """``data.train_crop = "given"`` (``cod run --train-crop given``): the noise no longer moves
+    the crop, so a COD trained with noise holds the weights of the detector trained without."""
+    common = ("optimization.max_steps=4", "seed=3", 'runtime.device="cpu"')
+    given = ('data.calibration_noise="paper"', 'data.train_crop="given"', *common)
+    cod = _weights(train(run_config(*given, kind="cod"), out_dir=tmp_path / "cod", progress=False))
+    clean = run_config('data.calibration_noise="none"', *common, kind="lidar")
+    same = compare_branch(cod, _weights(train(clean, out_dir=tmp_path / "clean", progress=False)))
+    assert same["missing"] == [] and same["tensors"] > 50
+    assert same["equal"] == same["tensors"] and same["max_abs_difference"] == 0.0
+    # the default crop through the noisy calibration trains another detector
+    noisy = run_config('data.calibration_noise="paper"', *common, kind="lidar")
+    other = compare_branch(cod, _weights(train(noisy, out_dir=tmp_path / "noisy", progress=False)))
+    assert other["equal"] < other["tensors"] and other["max_abs_difference"] > 0.0

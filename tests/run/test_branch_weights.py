@@ -55,12 +55,35 @@ def test_cod_trained_without_noise_holds_the_detector_alone_weights(micro_run, t
 def test_the_caption_concludes_only_from_a_reproducible_training():
     same = {"training_noise": "none", "tensors": 3, "equal": 3, "missing": []}
     other = {"training_noise": "none", "tensors": 3, "equal": 2, "missing": ["bn.running_mean"]}
-    assert "bit for bit" in branch_caption({"c": same}, clean="c", deterministic=True)
-    assert "something else reaches" in branch_caption({"c": other}, clean="c", deterministic=True)
-    assert "1 tensors missing" in branch_caption({"c": other}, clean="c", deterministic=True)
-    on_gpu = branch_caption({"c": other}, clean="c", deterministic=False)
+    assert "bit for bit" in branch_caption({"c": same}, deterministic=True)
+    assert "something else reaches" in branch_caption({"c": other}, deterministic=True)
+    assert "1 tensors missing" in branch_caption({"c": other}, deterministic=True)
+    on_gpu = branch_caption({"c": other}, deterministic=False)
     assert "not expected to be equal" in on_gpu and "something else" not in on_gpu
-    assert "--ablation adds" in branch_caption({}, clean=None, deterministic=True)
+    noisy = {**same, "training_noise": "paper", "equal": 1}
+    assert "--ablation adds" in branch_caption({"n": noisy}, deterministic=True)
+    # the default crop expects only the noise-free COD equal; the given crop every COD
+    assert "that crop's effect" in branch_caption({"n": noisy, "c": same}, deterministic=True)
+    given = branch_caption({"n": noisy, "c": same}, deterministic=True, given_crop=True)
+    assert "Yet `n` differ" in given and "files' calibration" in given
+    both = branch_caption({"n": {**noisy, "equal": 3}, "c": same}, deterministic=True,
+                          given_crop=True)  # fmt: skip
+    assert "Every COD training here holds the detector-alone weights bit for bit" in both
+
+
+def test_with_the_given_crop_every_cod_holds_the_detector_alone_weights(micro_run, tmp_path):
+    out = tmp_path / "run"
+    args = ("--detector", "pointpillars", "--ablation", "--train-crop", "given", "--out", str(out))
+    result = micro_run(*args)
+    assert result.exit_code == 0, result.output
+    report = json.loads((out / "report.json").read_text())
+    table = report["tables"]["branch_weights"]
+    rows = {row[0]: row for row in table["rows"]}
+    assert rows["`cod`"][1] == "paper" and rows["`cod_clean`"][1] == "none"
+    for _name, _noise, tensors, equal, difference in rows.values():
+        assert int(tensors) > 50 and equal == tensors and float(difference) == 0.0
+    assert "Every COD training here holds the detector-alone weights" in table["caption"]
+    assert any("--train-crop given" in note for note in report["plan"]["notes"])
 
 
 def test_a_nan_weight_shows_as_nan_not_as_zero():

@@ -2,7 +2,8 @@
 
 After an adapter has read a frame, the common options apply in this order: calibration noise
 (``calib_used``; the true calibration stays in ``calib``), the camera field-of-view crop of the
-points (through ``calib_used``, as a deployed system would crop), then training augmentation.
+points (through ``calib_used``, as a deployed system would crop; a training switch crops through
+``calib`` instead), then training augmentation.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ class FrameSequence(Sequence[Frame]):
         self.augment = augment
         self.epoch = 0
         self.noise_per_epoch = False
+        self.crop_calibration = "used"
         self._kept: dict[tuple[str, str], Frame] | None = None
 
     # ------------------------------------------------------------------ to implement
@@ -113,6 +115,14 @@ class FrameSequence(Sequence[Frame]):
         Without it each frame has one fixed draw, the same in every epoch (what evaluation uses)."""
         self.noise_per_epoch = True
 
+    def crop_with_given_calibration(self) -> None:
+        """Training switch: crop the points to the camera's view through ``calib`` (the files'
+        calibration) instead of the noisy ``calib_used``. Calibration noise then changes only
+        ``calib_used`` (what the fusion projects with), never the points, so a 3D detector
+        trains the same with and without noise. Evaluation keeps the default, the crop a
+        deployed system makes with the calibration it is given."""
+        self.crop_calibration = "given"
+
     def prepare(self, frame: Frame) -> Frame:
         """Apply calibration noise, the FOV crop and augmentation to a loaded frame."""
         noisy = self.calibration_noise is not None and not self.calibration_noise.is_zero
@@ -126,7 +136,8 @@ class FrameSequence(Sequence[Frame]):
             meta["calibration_noise"] = self.calibration_noise.to_dict()
             frame = replace(frame, meta=meta)
         if self.fov_only and frame.image_size is not None:
-            keep = points_in_image(frame.points, frame.calib_used, frame.image_size)
+            calib = frame.calib if self.crop_calibration == "given" else frame.calib_used
+            keep = points_in_image(frame.points, calib, frame.image_size)
             frame = replace(frame, points=frame.points[np.asarray(keep)])
         if self.augment is not None:
             rng = np.random.default_rng(
@@ -141,6 +152,7 @@ class FrameSequence(Sequence[Frame]):
             "frames": len(self),
             "class_names": list(self.class_names),
             "fov_only": self.fov_only,
+            "crop_calibration": self.crop_calibration,
             "calibration_noise": None
             if self.calibration_noise is None
             else self.calibration_noise.to_dict(),

@@ -2,10 +2,12 @@
 
 COD's LiDAR queries are detached (``DESIGN.md``: the detections are the queries, detached), so
 the image losses never reach the 3D branch. The only way calibration noise reaches it is the
-crop of the points to the camera's view, which goes through the calibration a frame is given
-(``calib_used``). So a COD trained without noise should hold the weights of the detector
-trained alone bit for bit, and a 3D-AP gap between COD trained with noise and the detector
-alone is that crop's doing, not joint training's. This table measures it in every run.
+crop of the points to the camera's view, which by default goes through the calibration a frame
+is given (``calib_used``). So a COD trained without noise should hold the weights of the
+detector trained alone bit for bit, and a 3D-AP gap between COD trained with noise and the
+detector alone is that crop's doing, not joint training's. With ``--train-crop given`` the
+training crops through the files' calibration instead, and every COD, with noise or without,
+should hold them. This table measures it in every run that trains the detector alone.
 """
 
 from __future__ import annotations
@@ -55,33 +57,44 @@ def compare_branch(
 
 
 def branch_caption(
-    rows: Mapping[str, Mapping[str, Any]], *, clean: str | None, deterministic: bool
+    rows: Mapping[str, Mapping[str, Any]], *, deterministic: bool, given_crop: bool = False
 ) -> str:
-    """What the table shows: ``clean`` is the COD training without noise (None without
-    ``--ablation``); ``deterministic`` whether the trainings were bit-reproducible (one CPU
+    """What the table shows. ``rows``: each COD training's :func:`compare_branch` and
+    ``training_noise``; ``deterministic``: whether the trainings were bit-reproducible (one CPU
     process; CUDA kernels and several processes are not), without which equality is not
-    expected and no conclusion is drawn."""
-    lead = (
-        "COD's LiDAR queries are detached, so the image losses never reach its 3D branch; "
-        "calibration noise reaches it only through the crop of the points to the camera's view"
+    expected and no conclusion is drawn; ``given_crop``: ``--train-crop given``, under which
+    every row should be equal, not only those trained without noise."""
+    lead = "COD's LiDAR queries are detached, so the image losses never reach its 3D branch" + (
+        ", and its training crops the points through the files' calibration, so the calibration "
+        "noise does not reach the branch either"
+        if given_crop
+        else "; calibration noise reaches it only through the crop of the points to the "
+        "camera's view"
     )
     if not deterministic:
         return lead + (
             ". These trainings ran on a GPU or in several processes, whose kernels are not "
             "bit-reproducible: the weights are not expected to be equal, compare the differences."
         )
-    if clean is None:
+    expected = {n: r for n, r in rows.items() if given_crop or r["training_noise"] == "none"}
+    if not expected:
         return lead + ". --ablation adds a COD trained without noise, whose branch should equal it."
-    row = rows[clean]
-    if row["equal"] == row["tensors"] and not row["missing"]:
+    differ = [n for n, r in expected.items() if r["equal"] != r["tensors"] or r["missing"]]
+    if not differ:
+        if given_crop:
+            return lead + (
+                ". Every COD training here holds the detector-alone weights bit for bit: COD's 3D "
+                "boxes are the detector alone's, and its 3D AP differs only through fused scores."
+            )
         return (
             lead + ". COD trained without noise holds the detector-alone weights bit for bit, "
             "so a 3D gap of COD trained with noise to the detector alone is that crop's effect."
         )
-    missing = f" ({len(row['missing'])} tensors missing or reshaped)" if row["missing"] else ""
+    missing = sum(len(expected[n]["missing"]) for n in differ)
+    reshaped = f" ({missing} tensors missing or reshaped)" if missing else ""
     return (
-        lead + f". Yet COD trained without noise differs from the detector alone{missing}: "
-        "something else reaches the 3D branch."
+        lead + f". Yet {', '.join(f'`{n}`' for n in differ)} differ from the detector alone"
+        f"{reshaped}: something else reaches the 3D branch."
     )
 
 
@@ -108,7 +121,6 @@ def branch_weight_table(
                 }
     except (CheckpointError, KeyError):
         return None
-    clean = next((n for n, r in rows.items() if r["training_noise"] == "none"), None)
     return TableData(
         key="branch_weights",
         title="COD's 3D branch against the detector trained alone — weight tensors",
@@ -123,5 +135,7 @@ def branch_weight_table(
             )
             for name, r in rows.items()
         ),
-        caption=branch_caption(rows, clean=clean, deterministic=deterministic),
+        caption=branch_caption(
+            rows, deterministic=deterministic, given_crop=plan.settings.train_crop == "given"
+        ),
     )

@@ -33,6 +33,7 @@ def training_overrides(*, plan: RunPlan, training: Training, data: dict[str, Any
         "eval.max_frames": 8,
         "data.calibration_noise": training.calibration_noise,
         "data.class_balanced": s.class_balanced,
+        "data.train_crop": s.train_crop,
         "optimization.batch_size": plan.budget.batch_size,
         "eval.every_epochs": 0,
         "runtime.devices": s.devices,

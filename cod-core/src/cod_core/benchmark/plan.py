@@ -149,6 +149,7 @@ class RunSettings:
     quick: bool = False
     shared_image_head: bool = False
     class_balanced: bool = False  # every training on CBGS frames (data.class_balanced)
+    train_crop: str = "noisy"  # COD's crop under its noise augmentation (data.train_crop)
     seed: int = 0
     data_seed: int = 0
 
@@ -363,6 +364,11 @@ def make_plan(settings: RunSettings, *, detector_trainable: bool = True) -> RunP
         notes.append(
             "training frames: class-balanced (--class-balanced: CBGS draws, a rare class's "
             "frames more often; the same steps)"
+        )
+    if settings.train_crop == "given":
+        notes.append(
+            "COD's training crops the points through the files' calibration (--train-crop given): "
+            "its noise reaches only the queries' projection; its 3D branch is the detector alone's"
         )
     if not detector_trainable:
         notes.append(

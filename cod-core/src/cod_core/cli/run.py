@@ -18,9 +18,10 @@ def default_out(
     quick: bool,
     data_seed: int = 0,
     class_balanced: bool = False,
+    train_crop: str = "noisy",
 ) -> Path:
-    """``runs/<detector>``, with ``-<dataset>``, ``-<preset>``, ``-data<seed>``, ``-balanced``
-    and ``-quick`` where not the default."""
+    """``runs/<detector>``, with ``-<dataset>``, ``-<preset>``, ``-data<seed>``, ``-balanced``,
+    ``-given-crop`` and ``-quick`` where not the default."""
     name = detector
     if dataset != "kitti":
         name += f"-{dataset}"
@@ -30,6 +31,8 @@ def default_out(
         name += f"-data{data_seed}"
     if class_balanced:
         name += "-balanced"
+    if train_crop != "noisy":
+        name += f"-{train_crop}-crop"
     if quick:
         name += "-quick"
     return Path("runs") / name
@@ -139,6 +142,14 @@ def _summarize_seeds(seed_runs, out: Path, console):
     help="train every model on class-balanced frames (CBGS: a rare class's frames drawn more "
     "often; the steps stay the same)",
 )
+@click.option(
+    "--train-crop",
+    type=click.Choice(["noisy", "given"]),
+    default="noisy",
+    show_default=True,
+    help="how COD's training crops the points to the camera's view under its noise: through the "
+    "noisy calibration, or through the files' (given: its 3D branch is then the detector alone's)",
+)
 @click.option("--seed", type=int, default=0, show_default=True, help="training and noise seed")
 @click.option(
     "--seeds",
@@ -168,6 +179,7 @@ def run(
     quick: bool,
     shared_image_head: bool,
     class_balanced: bool,
+    train_crop: str,
     seed: int,
     seeds: int,
     data_seed: int,
@@ -201,6 +213,7 @@ def run(
         quick=quick,
         data_seed=data_seed,
         class_balanced=class_balanced,
+        train_crop=train_crop,
     )
     from cod_core.benchmark.seed_summary import check_seed_layout, seed_folder, training_seeds
 
@@ -223,6 +236,7 @@ def run(
                 quick=quick,
                 shared_image_head=shared_image_head,
                 class_balanced=class_balanced,
+                train_crop=train_crop,
                 seed=seed,
                 data_seed=data_seed,
             )

@@ -41,6 +41,7 @@ OPEN_TABLES = ("model.overrides", "data.options")
 #: keys whose value must be one of a few words
 CHOICES: dict[str, tuple[str, ...]] = {
     "model.kind": ("cod", "lidar", "image"),
+    "data.train_crop": ("given", "noisy"),
     "optimization.schedule": ("onecycle", "cosine", "constant"),
     "runtime.device": ("auto", "cpu", "cuda"),
 }

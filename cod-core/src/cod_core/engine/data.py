@@ -46,8 +46,11 @@ def build_dataset(
     ``calibration_noise``: ``"config"`` (the config's ``data.calibration_noise``) or any spec
     :func:`~cod_core.engine.noise.parse_calibration_noise` takes; seeded with ``seed`` (default
     the config's seed). Augmentation only when ``train`` and ``data.augment``; when ``train``,
-    also a new noise draw per epoch (``data.noise_per_epoch``) and the frames kept in memory
-    (``data.cache_frames``), where the dataset offers them (a ``FrameSequence`` does).
+    also a new noise draw per epoch (``data.noise_per_epoch``), the frames kept in memory
+    (``data.cache_frames``) and, with ``data.train_crop = "given"``, the crop to the camera's view
+    through the files' calibration (calibration noise then reaches only what the fusion projects,
+    and a detector trains the same with and without it), where the dataset offers them (a
+    ``FrameSequence`` does). Evaluation always crops with the calibration it uses.
     """
     from cod_core.plugins import get_dataset
 
@@ -76,6 +79,8 @@ def build_dataset(
         raise CodInputError(f"split {split!r} holds no frames", path=data["root"])
     if train and data["noise_per_epoch"] and hasattr(dataset, "draw_noise_per_epoch"):
         dataset.draw_noise_per_epoch()
+    if train and data["train_crop"] == "given" and hasattr(dataset, "crop_with_given_calibration"):
+        dataset.crop_with_given_calibration()
     if train and data["cache_frames"] and hasattr(dataset, "keep_frames_in_memory"):
         dataset.keep_frames_in_memory()
     return dataset
