@@ -81,11 +81,43 @@ def floor_hint(plan: RunPlan, verdicts: Sequence[Verdict], *, seeds: int = 1) ->
     )
 
 
+def joint_3d_hint(plan: RunPlan, verdicts: Sequence[Verdict], *, seeds: int = 1) -> str | None:
+    """What a failed "3D AP within 3 points of the detector alone" claim compares: by default two
+    trainings that differ only in the crop of the points under calibration noise, whose gap one
+    training seed moves by more than the allowance; with ``--train-crop given`` one detector, so
+    the gap is the fused scores' own. None when the claim held or in a ``--quick`` run."""
+    failed = [v for v in verdicts if v.key == "joint_3d_gap" and not v.passed]
+    if not failed or plan.settings.quick:
+        return None
+    if "lidar" not in {t.name for t in plan.trainings}:  # a detector with nothing to train
+        return "The 3D claim failed against COD's own 3D branch: the gap is its fused scores' own."
+    if plan.settings.train_crop == "given":
+        return (
+            "The 3D claim failed with COD's 3D branch trained as the detector alone "
+            "(--train-crop given; the branch-weight table): the gap is COD's fused scores' own."
+        )
+    seed_part = "; --seeds N judges it on the mean of N seeds" if seeds == 1 else ""
+    return (
+        "The 3D claim compares two trainings that differ only in the crop of the points under "
+        "calibration noise (COD's 3D branch gets no gradient from the image side; the "
+        "branch-weight table), and one training seed moves their gap by more than the 3 points "
+        f"allowed (README: 'Why COD's 3D branch and the detector alone differ at all'){seed_part}; "
+        "--train-crop given trains COD's 3D branch as the detector alone (not the default)."
+    )
+
+
+def verdict_hints(plan: RunPlan, verdicts: Sequence[Verdict], *, seeds: int = 1) -> list[str]:
+    """:func:`floor_hint` and :func:`joint_3d_hint`, those that apply."""
+    hints = (floor_hint(plan, verdicts, seeds=seeds), joint_3d_hint(plan, verdicts, seeds=seeds))
+    return [h for h in hints if h]
+
+
 def claims_markdown(plan: RunPlan, verdicts: Sequence[Verdict], *, seeds: int = 1) -> list[str]:
-    """report.md's lines under "## Claims and floors": every verdict, then :func:`floor_hint`."""
+    """report.md's lines under "## Claims and floors": every verdict, then :func:`verdict_hints`."""
     lines = [f"- **{v.label}** ({v.kind}) {v.statement}: {v.numbers}" for v in verdicts]
-    hint = floor_hint(plan, verdicts, seeds=seeds)
-    return lines + (["", hint] if hint else [])
+    for hint in verdict_hints(plan, verdicts, seeds=seeds):
+        lines += ["", hint]
+    return lines
 
 
 def print_results(
@@ -98,7 +130,7 @@ def print_results(
     hint: bool = True,
 ) -> None:
     """The tables, then every claim and floor with PASS / FAIL and, with ``hint``,
-    :func:`floor_hint`; ``seeds``: how many training seeds the verdicts are the mean of."""
+    :func:`verdict_hints`; ``seeds``: how many training seeds the verdicts are the mean of."""
     if plan.settings.quick:
         console.print(f"[bold yellow]{QUICK_BANNER}[/bold yellow]")
     for table in tables:
@@ -106,8 +138,7 @@ def print_results(
     for v, line in zip(verdicts, verdict_lines(verdicts)):
         colour = "green" if v.passed else "red"
         console.print(f"[{colour}]{line}[/{colour}]", highlight=False)
-    line = floor_hint(plan, verdicts, seeds=seeds) if hint else None
-    if line:
+    for line in verdict_hints(plan, verdicts, seeds=seeds) if hint else []:
         console.print(f"[dim]{line}[/dim]", highlight=False)
 
 

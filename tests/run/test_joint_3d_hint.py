@@ -1,0 +1,61 @@
+"""The line a run prints and writes when the 3D claim failed: what the claim compares under the
+default crop (two trainings that differ in the noisy crop) and under ``--train-crop given``."""
+
+from __future__ import annotations
+
+from hand_scores import prediction as _scores
+from hand_scores import run_scores as _run
+from rich.console import Console
+
+from cod_core.benchmark.claims import kitti_verdicts
+from cod_core.benchmark.plan import RunSettings, make_plan
+from cod_core.benchmark.report import claims_markdown, joint_3d_hint, print_results
+
+
+def _verdicts(cod_3d: float, alone_3d: float):
+    # the floors hold (80 each), so only the 3D claim decides
+    return kitti_verdicts(
+        _run(
+            **{
+                "cod-none": _scores(80.0, cod_3d, 0.0),
+                "projection-none": _scores(80.0, alone_3d, 0.0),
+            }
+        )
+    )
+
+
+def test_a_failed_3d_claim_says_what_it_compares():
+    verdicts = _verdicts(71.1, 76.5)
+    assert [v.passed for v in verdicts if v.key == "joint_3d_gap"] == [False]
+    plan = make_plan(RunSettings(detector="pillarnet"))
+    hint = joint_3d_hint(plan, verdicts)
+    assert hint is not None and "differ only in the crop" in hint
+    assert "--seeds N judges it" in hint and "--train-crop given" in hint
+    assert "--seeds" not in joint_3d_hint(plan, verdicts, seeds=3)
+    given = make_plan(RunSettings(detector="pillarnet", train_crop="given"))
+    told = joint_3d_hint(given, verdicts)
+    assert told is not None and "fused scores' own" in told and "differ only" not in told
+    untrained = make_plan(RunSettings(detector="pillarnet"), detector_trainable=False)
+    own = joint_3d_hint(untrained, verdicts)
+    assert own is not None and "COD's own 3D branch" in own
+
+
+def test_no_3d_hint_when_the_claim_holds_or_in_a_quick_run():
+    plan = make_plan(RunSettings(detector="pillarnet"))
+    assert joint_3d_hint(plan, _verdicts(75.0, 76.5)) is None
+    quick = make_plan(RunSettings(detector="pillarnet", quick=True))
+    assert joint_3d_hint(quick, _verdicts(71.1, 76.5)) is None
+
+
+def test_the_report_and_the_terminal_show_it_under_the_verdicts():
+    plan = make_plan(RunSettings(detector="pillarnet"))
+    lines = claims_markdown(plan, _verdicts(71.1, 76.5))
+    assert lines[-1].startswith("The 3D claim compares two trainings")
+    assert lines.index(lines[-1]) > max(i for i, x in enumerate(lines) if x.startswith("- **"))
+    console = Console(record=True, width=600)
+    print_results(console, plan, [], _verdicts(71.1, 76.5))
+    text = console.export_text()
+    assert text.index("[FAIL] claim") < text.index("The 3D claim compares two trainings")
+    console = Console(record=True, width=600)
+    print_results(console, plan, [], _verdicts(75.0, 76.5))
+    assert "The 3D claim" not in console.export_text()
