@@ -37,3 +37,14 @@ def run_scores(**by_prediction: dict) -> dict:
     }
     scores.update(by_prediction)
     return scores
+
+
+def printed(plan, verdicts) -> str:
+    """What ``print_results`` shows in the terminal for ``verdicts`` (no tables)."""
+    from rich.console import Console
+
+    from cod_core.benchmark.report import print_results
+
+    console = Console(record=True, width=600)
+    print_results(console, plan, [], verdicts)
+    return console.export_text()

@@ -4,6 +4,7 @@ and the options that train longer or show how much one seed decides."""
 from __future__ import annotations
 
 from hand_scores import prediction as _scores
+from hand_scores import printed
 from hand_scores import run_scores as _run
 from rich.console import Console
 
@@ -50,13 +51,9 @@ def test_the_mean_of_several_seeds_does_not_suggest_more_seeds():
 
 def test_the_terminal_shows_the_hint_under_the_verdicts():
     plan = make_plan(RunSettings(detector="pointpillars"))
-    console = Console(record=True, width=400)
-    print_results(console, plan, [], _verdicts(59.4, 75.0))
-    text = console.export_text()
+    text = printed(plan, _verdicts(59.4, 75.0))
     assert text.index("[FAIL] floor") < text.index("1 of 2 floors failed after 640 steps")
-    console = Console(record=True, width=400)
-    print_results(console, plan, [], _verdicts(61.0, 75.0))
-    assert "floors failed" not in console.export_text()
+    assert "floors failed" not in printed(plan, _verdicts(61.0, 75.0))
 
 
 def test_with_a_data_root_only_the_steps_are_named(tmp_path):

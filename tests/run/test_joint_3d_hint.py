@@ -4,12 +4,12 @@ default crop (two trainings that differ in the noisy crop) and under ``--train-c
 from __future__ import annotations
 
 from hand_scores import prediction as _scores
+from hand_scores import printed
 from hand_scores import run_scores as _run
-from rich.console import Console
 
 from cod_core.benchmark.claims import kitti_verdicts
 from cod_core.benchmark.plan import RunSettings, make_plan
-from cod_core.benchmark.report import claims_markdown, joint_3d_hint, print_results
+from cod_core.benchmark.report import claims_markdown, joint_3d_hint
 
 
 def _verdicts(cod_3d: float, alone_3d: float):
@@ -38,13 +38,9 @@ def test_a_failed_3d_claim_says_what_it_compares():
     untrained = make_plan(RunSettings(detector="pillarnet"), detector_trainable=False)
     own = joint_3d_hint(untrained, verdicts)
     assert own is not None and "COD's own 3D branch" in own
-
-
-def test_no_3d_hint_when_the_claim_holds_or_in_a_quick_run():
-    plan = make_plan(RunSettings(detector="pillarnet"))
+    # nothing to say when the claim held (within 3 points), or in a --quick run
     assert joint_3d_hint(plan, _verdicts(75.0, 76.5)) is None
-    quick = make_plan(RunSettings(detector="pillarnet", quick=True))
-    assert joint_3d_hint(quick, _verdicts(71.1, 76.5)) is None
+    assert joint_3d_hint(make_plan(RunSettings(detector="pillarnet", quick=True)), verdicts) is None
 
 
 def test_the_report_and_the_terminal_show_it_under_the_verdicts():
@@ -52,10 +48,6 @@ def test_the_report_and_the_terminal_show_it_under_the_verdicts():
     lines = claims_markdown(plan, _verdicts(71.1, 76.5))
     assert lines[-1].startswith("The 3D claim compares two trainings")
     assert lines.index(lines[-1]) > max(i for i, x in enumerate(lines) if x.startswith("- **"))
-    console = Console(record=True, width=600)
-    print_results(console, plan, [], _verdicts(71.1, 76.5))
-    text = console.export_text()
+    text = printed(plan, _verdicts(71.1, 76.5))
     assert text.index("[FAIL] claim") < text.index("The 3D claim compares two trainings")
-    console = Console(record=True, width=600)
-    print_results(console, plan, [], _verdicts(75.0, 76.5))
-    assert "The 3D claim" not in console.export_text()
+    assert "The 3D claim" not in printed(plan, _verdicts(75.0, 76.5))
