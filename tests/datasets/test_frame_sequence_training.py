@@ -168,14 +168,14 @@ def test_the_given_crop_reaches_training_only(synthetic_kitti, train):
     )
     default = build_dataset(load_run_config("tiny", overrides=base), "train", train=train)
     clean = KittiDataset(synthetic_kitti, "train", fov_only=True)
-    assert given.describe()["crop_calibration"] == ("given" if train else "used")
-    assert default.describe()["crop_calibration"] == "used"
+    assert given.describe()["crop_calibration"] == ("calib" if train else "calib_used")
+    assert default.describe()["crop_calibration"] == "calib_used"
     moved = 0
     for i in range(len(clean)):
         a, b, c = given[i], default[i], clean[i]
         assert not np.allclose(a.calib_used.Tr_velo_to_cam, a.calib.Tr_velo_to_cam)
         np.testing.assert_array_equal(a.calib_used.Tr_velo_to_cam, b.calib_used.Tr_velo_to_cam)
-        if train:
-            np.testing.assert_array_equal(a.points, c.points)
+        # training: the noise-free crop; evaluation: the default crop through calib_used
+        np.testing.assert_array_equal(a.points, c.points if train else b.points)
         moved += b.points.shape != c.points.shape
     assert moved > 0  # 0.05 rad moves the noisy crop's edge past some points

@@ -29,12 +29,12 @@ def test_a_failed_3d_claim_says_what_it_compares():
     assert [v.passed for v in verdicts if v.key == "joint_3d_gap"] == [False]
     plan = make_plan(RunSettings(detector="pillarnet"))
     hint = joint_3d_hint(plan, verdicts)
-    assert hint is not None and "differ only in the crop" in hint
+    assert hint is not None and "differs from that detector only in the crop" in hint
     assert "--seeds N judges it" in hint and "--train-crop given" in hint
     assert "--seeds" not in joint_3d_hint(plan, verdicts, seeds=3)
     given = make_plan(RunSettings(detector="pillarnet", train_crop="given"))
     told = joint_3d_hint(given, verdicts)
-    assert told is not None and "fused scores' own" in told and "differ only" not in told
+    assert told is not None and "fused scores' own" in told and "only in the crop" not in told
     untrained = make_plan(RunSettings(detector="pillarnet"), detector_trainable=False)
     own = joint_3d_hint(untrained, verdicts)
     assert own is not None and "COD's own 3D branch" in own
@@ -46,8 +46,8 @@ def test_a_failed_3d_claim_says_what_it_compares():
 def test_the_report_and_the_terminal_show_it_under_the_verdicts():
     plan = make_plan(RunSettings(detector="pillarnet"))
     lines = claims_markdown(plan, _verdicts(71.1, 76.5))
-    assert lines[-1].startswith("The 3D claim compares two trainings")
+    assert lines[-1].startswith("The 3D claim reads COD's fused 3D scores")
     assert lines.index(lines[-1]) > max(i for i, x in enumerate(lines) if x.startswith("- **"))
     text = printed(plan, _verdicts(71.1, 76.5))
-    assert text.index("[FAIL] claim") < text.index("The 3D claim compares two trainings")
+    assert text.index("[FAIL] claim") < text.index("The 3D claim reads COD's fused 3D scores")
     assert "The 3D claim" not in printed(plan, _verdicts(75.0, 76.5))

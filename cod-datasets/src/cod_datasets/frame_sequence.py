@@ -45,7 +45,8 @@ class FrameSequence(Sequence[Frame]):
         self.augment = augment
         self.epoch = 0
         self.noise_per_epoch = False
-        self.crop_calibration = "used"
+        #: what the FOV crop projects through: "calib_used" (default) or "calib"
+        self.crop_calibration = "calib_used"
         self._kept: dict[tuple[str, str], Frame] | None = None
 
     # ------------------------------------------------------------------ to implement
@@ -117,11 +118,13 @@ class FrameSequence(Sequence[Frame]):
 
     def crop_with_given_calibration(self) -> None:
         """Training switch: crop the points to the camera's view through ``calib`` (the files'
-        calibration) instead of the noisy ``calib_used``. Calibration noise then changes only
-        ``calib_used`` (what the fusion projects with), never the points, so a 3D detector
-        trains the same with and without noise. Evaluation keeps the default, the crop a
-        deployed system makes with the calibration it is given."""
-        self.crop_calibration = "given"
+        calibration) instead of ``calib_used`` (the noisy one under calibration noise). The noise
+        then changes only ``calib_used`` (what the fusion projects with), never the points, so a
+        3D detector trains the same with and without noise. Evaluation keeps the default crop,
+        through ``calib_used``, as a deployed system crops. Frames kept in memory are dropped."""
+        self.crop_calibration = "calib"
+        if self._kept:
+            self._kept.clear()
 
     def prepare(self, frame: Frame) -> Frame:
         """Apply calibration noise, the FOV crop and augmentation to a loaded frame."""
@@ -136,7 +139,7 @@ class FrameSequence(Sequence[Frame]):
             meta["calibration_noise"] = self.calibration_noise.to_dict()
             frame = replace(frame, meta=meta)
         if self.fov_only and frame.image_size is not None:
-            calib = frame.calib if self.crop_calibration == "given" else frame.calib_used
+            calib = frame.calib if self.crop_calibration == "calib" else frame.calib_used
             keep = points_in_image(frame.points, calib, frame.image_size)
             frame = replace(frame, points=frame.points[np.asarray(keep)])
         if self.augment is not None:

@@ -2,8 +2,8 @@
 
 COD's LiDAR queries are detached (``DESIGN.md``: the detections are the queries, detached), so
 the image losses never reach the 3D branch. The only way calibration noise reaches it is the
-crop of the points to the camera's view, which by default goes through the calibration a frame
-is given (``calib_used``). So a COD trained without noise should hold the weights of the
+crop of the points to the camera's view, which by default goes through the frame's
+``calib_used`` (the noisy calibration). So a COD trained without noise should hold the weights of the
 detector trained alone bit for bit, and a 3D-AP gap between COD trained with noise and the
 detector alone is that crop's doing, not joint training's. With ``--train-crop given`` the
 training crops through the files' calibration instead, and every COD, with noise or without,
@@ -93,7 +93,8 @@ def branch_caption(
     missing = sum(len(expected[n]["missing"]) for n in differ)
     reshaped = f" ({missing} tensors missing or reshaped)" if missing else ""
     return (
-        lead + f". Yet {', '.join(f'`{n}`' for n in differ)} differ from the detector alone"
+        lead
+        + f". Yet {', '.join(f'`{n}`' for n in differ)} {'differ' if len(differ) > 1 else 'differs'} from the detector alone"
         f"{reshaped}: something else reaches the 3D branch."
     )
 

@@ -368,7 +368,8 @@ def make_plan(settings: RunSettings, *, detector_trainable: bool = True) -> RunP
     if settings.train_crop == "given":
         notes.append(
             "COD's training crops the points through the files' calibration (--train-crop given): "
-            "its noise reaches only the queries' projection; its 3D branch is the detector alone's"
+            "its noise reaches only the queries' projection; its 3D branch trains as the detector "
+            "alone (bit for bit on a CPU)"
         )
     if not detector_trainable:
         notes.append(

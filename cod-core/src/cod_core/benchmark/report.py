@@ -94,15 +94,18 @@ def joint_3d_hint(plan: RunPlan, verdicts: Sequence[Verdict], *, seeds: int = 1)
     if plan.settings.train_crop == "given":
         return (
             "The 3D claim failed with COD's 3D branch trained as the detector alone "
-            "(--train-crop given; the branch-weight table): the gap is COD's fused scores' own."
+            "(--train-crop given; on a CPU bit for bit, the branch-weight table): the gap is "
+            "COD's fused scores' own."
         )
     seed_part = "; --seeds N judges it on the mean of N seeds" if seeds == 1 else ""
     return (
-        "The 3D claim compares two trainings that differ only in the crop of the points under "
-        "calibration noise (COD's 3D branch gets no gradient from the image side; the "
-        "branch-weight table), and one training seed moves their gap by more than the 3 points "
-        f"allowed (README: 'Why COD's 3D branch and the detector alone differ at all'){seed_part}; "
-        "--train-crop given trains COD's 3D branch as the detector alone (not the default)."
+        "The 3D claim reads COD's fused 3D scores against the detector trained alone, and COD's "
+        "3D branch differs from that detector only in the crop of its training points under "
+        "calibration noise (it gets no gradient from the image side; the branch-weight table, and "
+        "the claim's raw-branch number). On the synthetic data one training seed moved that gap "
+        "by more than the 3 points allowed (README: 'Why COD's 3D branch and the detector alone "
+        f"differ at all'){seed_part}. --train-crop given removes the crop's difference; on data "
+        "seed 1 it lowered COD's Cyclist CP under noise (README: 'The given crop')."
     )
 
 

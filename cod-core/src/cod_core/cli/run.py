@@ -148,7 +148,8 @@ def _summarize_seeds(seed_runs, out: Path, console):
     default="noisy",
     show_default=True,
     help="how COD's training crops the points to the camera's view under its noise: through the "
-    "noisy calibration, or through the files' (given: its 3D branch is then the detector alone's)",
+    "noisy calibration, or through the files' (given: its 3D branch then trains as the detector "
+    "alone, bit for bit on a CPU; a study, not the default)",
 )
 @click.option("--seed", type=int, default=0, show_default=True, help="training and noise seed")
 @click.option(
