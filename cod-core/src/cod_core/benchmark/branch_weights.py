@@ -3,8 +3,8 @@
 COD's LiDAR queries are detached (``DESIGN.md``: the detections are the queries, detached), so
 the image losses never reach the 3D branch. The only way calibration noise reaches it is the
 crop of the points to the camera's view, which by default goes through the frame's
-``calib_used`` (the noisy calibration). So a COD trained without noise should hold the weights of the
-detector trained alone bit for bit, and a 3D-AP gap between COD trained with noise and the
+``calib_used`` (the noisy calibration). So a COD trained without noise should hold the weights
+of the detector trained alone bit for bit, and a 3D-AP gap between COD trained with noise and the
 detector alone is that crop's doing, not joint training's. With ``--train-crop given`` the
 training crops through the files' calibration instead, and every COD, with noise or without,
 should hold them. This table measures it in every run that trains the detector alone.
@@ -92,10 +92,11 @@ def branch_caption(
         )
     missing = sum(len(expected[n]["missing"]) for n in differ)
     reshaped = f" ({missing} tensors missing or reshaped)" if missing else ""
+    names = ", ".join(f"`{n}`" for n in differ)
+    verb = "differ" if len(differ) > 1 else "differs"
     return (
-        lead
-        + f". Yet {', '.join(f'`{n}`' for n in differ)} {'differ' if len(differ) > 1 else 'differs'} from the detector alone"
-        f"{reshaped}: something else reaches the 3D branch."
+        lead + f". Yet {names} {verb} from the detector alone{reshaped}: "
+        "something else reaches the 3D branch."
     )
 
 
