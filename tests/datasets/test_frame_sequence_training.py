@@ -179,3 +179,31 @@ def test_the_given_crop_reaches_training_only(synthetic_kitti, train):
         np.testing.assert_array_equal(a.points, c.points if train else b.points)
         moved += b.points.shape != c.points.shape
     assert moved > 0  # 0.05 rad moves the noisy crop's edge past some points
+
+
+def test_a_dataset_without_the_given_crop_is_refused_not_cropped_noisily(
+    synthetic_kitti, monkeypatch
+):
+    """A plugin dataset that is not a FrameSequence cannot take ``train_crop = "given"``: a clear
+    error, never a training that silently crops through the noisy calibration."""
+    import cod_core.plugins
+    from cod_core.engine import load_run_config
+    from cod_core.engine.data import build_dataset
+    from cod_core.errors import CodInputError
+
+    frames = list(KittiDataset(synthetic_kitti, "train"))
+
+    class ListDataset:  # a registered dataset's build result: frames, no training switches
+        @staticmethod
+        def build(root, split, **options):
+            return frames
+
+    monkeypatch.setattr(cod_core.plugins, "get_dataset", lambda name: ListDataset)
+    base = ['data.dataset="listed"', f'data.root="{synthetic_kitti}"',
+            'data.calibration_noise="paper"']  # fmt: skip
+    given = load_run_config("tiny", overrides=[*base, 'data.train_crop="given"'])
+    with pytest.raises(CodInputError, match=r"'listed' cannot crop its training points"):
+        build_dataset(given, "train", train=True)
+    assert build_dataset(given, "train", train=False) is frames  # evaluation: no switch needed
+    noisy = load_run_config("tiny", overrides=base)
+    assert build_dataset(noisy, "train", train=True) is frames

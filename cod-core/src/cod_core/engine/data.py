@@ -79,7 +79,12 @@ def build_dataset(
         raise CodInputError(f"split {split!r} holds no frames", path=data["root"])
     if train and data["noise_per_epoch"] and hasattr(dataset, "draw_noise_per_epoch"):
         dataset.draw_noise_per_epoch()
-    if train and data["train_crop"] == "given" and hasattr(dataset, "crop_with_given_calibration"):
+    if train and data["train_crop"] == "given" and data["fov_only"]:
+        if not hasattr(dataset, "crop_with_given_calibration"):  # never a silent noisy crop
+            raise CodInputError(
+                f"dataset {data['dataset']!r} cannot crop its training points through the files' "
+                'calibration (data.train_crop = "given"); use "noisy"'
+            )
         dataset.crop_with_given_calibration()
     if train and data["cache_frames"] and hasattr(dataset, "keep_frames_in_memory"):
         dataset.keep_frames_in_memory()
