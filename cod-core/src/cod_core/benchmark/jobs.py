@@ -127,6 +127,7 @@ def predict_jobs(*, groups: list[dict[str, Any]], claims: str) -> None:
                 calib_noise=group["calib_noise"],
                 seed=group["seed"],
                 split=group["split"],
+                data_root=group.get("data_root"),
             )
         else:
             predict_methods(
@@ -138,6 +139,7 @@ def predict_jobs(*, groups: list[dict[str, Any]], claims: str) -> None:
                 calib_noise=group["calib_noise"],
                 seed=group["seed"],
                 split=group["split"],
+                data_root=group.get("data_root"),
                 progress=False,
                 image_cache=image_cache,
             )

@@ -34,8 +34,10 @@ def predict_matching_shared_head(
     calib_noise: str | None,
     seed: int,
     split: str = "val",
+    data_root: str | None = None,
 ) -> Path:
-    """Write ``out_dir/{data,image_only,label_2}`` and ``meta.json`` of the shared-head matching."""
+    """Write ``out_dir/{data,image_only,label_2}`` and ``meta.json`` of the shared-head matching
+    (of the frames under ``data_root``; default the root of ``checkpoint``'s config)."""
     from cod_core.engine import load_checkpoint, parse_calibration_noise, write_result_frame
     from cod_core.engine.data import FrameOrder, batches, build_dataset, frame_loader
     from cod_core.engine.evaluation import batch_frames
@@ -47,6 +49,8 @@ def predict_matching_shared_head(
     lidar.eval()
     cod.eval()
     class_names = tuple(config["model"]["class_names"])
+    if data_root is not None:
+        config = {**config, "data": {**config["data"], "root": data_root}}
     noise = parse_calibration_noise(calib_noise, seed=seed)
     frames = build_dataset(config, split, train=False, calibration_noise=noise, seed=seed)
     loader = frame_loader(
@@ -80,6 +84,7 @@ def predict_matching_shared_head(
                 "image_preset": cod_config["model"]["preset"],
                 "calibration_noise": None if noise is None else noise.to_dict(),
                 "seed": seed,
+                "data_root": config["data"]["root"],
                 "split": split,
                 "frames": len(frames),
                 "seconds": round(time.time() - started, 3),
