@@ -40,3 +40,20 @@ def micro_run(monkeypatch, tmp_path):
         return CliRunner().invoke(cli, ["run", "--quick", *args], catch_exceptions=False)
 
     return run
+
+
+@pytest.fixture
+def run_to_training(micro_run, monkeypatch):
+    """A runner ``run(*args) -> click Result`` of ``cod run`` that stops as Ctrl-C would when the
+    predict stage starts (every training finished, nothing predicted)."""
+    from cod_core.benchmark.stages import BenchmarkRun
+
+    def interrupt(self, data):
+        raise KeyboardInterrupt
+
+    def run(*args: str):
+        with monkeypatch.context() as patch:
+            patch.setattr(BenchmarkRun, "stage_predict", interrupt)
+            return micro_run(*args)
+
+    return run

@@ -6,18 +6,12 @@ from __future__ import annotations
 import json
 import shutil
 
-from cod_core.benchmark.stages import BenchmarkRun
 
-
-def test_predictions_read_the_data_stage_root_not_the_checkpoints(micro_run, tmp_path, monkeypatch):
+def test_predictions_read_the_data_stage_root_not_the_checkpoints(
+    micro_run, run_to_training, tmp_path
+):
     out = tmp_path / "run"
-
-    def interrupt(self, data):
-        raise KeyboardInterrupt
-
-    with monkeypatch.context() as patch:
-        patch.setattr(BenchmarkRun, "stage_predict", interrupt)
-        first = micro_run("--detector", "pointpillars", "--shared-image-head", "--out", str(out))
+    first = run_to_training("--detector", "pointpillars", "--shared-image-head", "--out", str(out))
     assert first.exit_code == 130, first.output
 
     # the frames move after training: the data stage's marker names the new root, the

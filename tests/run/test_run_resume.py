@@ -19,15 +19,9 @@ def _log_steps(log):
     ]
 
 
-def test_interrupted_after_training_then_completed(micro_run, tmp_path, monkeypatch):
+def test_interrupted_after_training_then_completed(micro_run, run_to_training, tmp_path):
     out = tmp_path / "run"
-
-    def interrupt(self, data):
-        raise KeyboardInterrupt
-
-    with monkeypatch.context() as patch:
-        patch.setattr(BenchmarkRun, "stage_predict", interrupt)
-        first = micro_run("--detector", "pointpillars", "--out", str(out))
+    first = run_to_training("--detector", "pointpillars", "--out", str(out))
     assert first.exit_code == 130, first.output
     assert "interrupted: finished stages are kept" in first.output
     assert (out / "stages" / "train.json").is_file()
