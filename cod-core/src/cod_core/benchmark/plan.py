@@ -72,9 +72,9 @@ class Budget:
 #: the reported frames (README, "How the recipe was chosen"). PillarNet trains 12 (``TINY_EPOCHS``).
 #: tiny's 160 held-out frames (000160-000319; the train frames are the first 160 of the same set,
 #: so they do not change with it) are as many as the training frames, as KITTI's own split is
-#: about 1:1 (3712 / 3769). 40 frames held 70 moderate Cars and 28 Cyclists of data seed 1: the
+#: about 1:1 (3712 / 3769). 40 frames held 66 moderate Cars and 32 cyclists of data seed 1: the
 #: 3D claim's seed-to-seed std over six trainings was 5.5 points there, 3.0 on 160 frames of the
-#: same models, for ~50 s more of predict. Decided on data seed 1 only by a rule written before
+#: same models, for ~45-50 s more of data, predict and evaluate. Decided on data seed 1 only by a rule written before
 #: (README, "How many validation frames").
 BUDGETS: dict[str, Budget] = {
     "tiny": Budget(
