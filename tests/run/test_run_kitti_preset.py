@@ -9,6 +9,9 @@ import shutil
 import tomllib
 
 import pytest
+import torch
+
+from cod_core.engine.models import build_model
 
 
 @pytest.mark.slow
@@ -33,6 +36,16 @@ def test_kitti_preset_runs_every_stage_on_real_frames(micro_run, kitti_samples, 
     for training in ("cod", "image", "lidar"):
         config = tomllib.loads((out / "train" / training / "config.toml").read_text())
         assert config["model"]["preset"] == "kitti" and config["optimization"]["max_steps"] == 2
+        # the trained weights are the kitti architecture's, not the tiny one's
+        state = torch.load(
+            out / "train" / training / "checkpoints" / "last.pt", map_location="cpu",
+            weights_only=False,
+        )["model"]  # fmt: skip
+        shapes = {k: tuple(v.shape) for k, v in state.items()}
+        kitti = build_model(config).state_dict()
+        assert shapes == {k: tuple(v.shape) for k, v in kitti.items()}
+        tiny = build_model({**config, "model": {**config["model"], "preset": "tiny"}}).state_dict()
+        assert sum(v.numel() for v in tiny.values()) != sum(v.numel() for v in kitti.values())
     predictions = sorted(
         p.name for p in (out / "predict").iterdir() if p.is_dir() and p.name[0] != "."
     )

@@ -74,8 +74,8 @@ class Budget:
 #: so they do not change with it) are as many as the training frames, as KITTI's own split is
 #: about 1:1 (3712 / 3769). 40 frames held 66 moderate Cars and 32 cyclists of data seed 1: the
 #: 3D claim's seed-to-seed std over six trainings was 5.5 points there, 3.0 on 160 frames of the
-#: same models, for ~45-50 s more of data, predict and evaluate. Decided on data seed 1 only by a rule written before
-#: (README, "How many validation frames").
+#: same models, for ~45 s more of data, predict and evaluate. Decided on data seed 1 only, by a
+#: rule written before (README, "How many validation frames").
 BUDGETS: dict[str, Budget] = {
     "tiny": Budget(
         train_frames=160,
