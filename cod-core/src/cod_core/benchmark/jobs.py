@@ -102,13 +102,16 @@ def claim(claims: Path, name: str) -> bool:
     return True
 
 
-def predict_jobs(*, groups: list[dict[str, Any]], claims: str) -> None:
+def predict_jobs(
+    *, groups: list[dict[str, Any]], claims: str, data_root: str | None = None
+) -> None:
     """Predict the validation split, one pass per group that no other worker claimed first.
 
     A group (``BenchmarkRun.prediction_groups``) is one checkpoint under one noise setting with
     ``outputs``, each ``{"method", "out_dir", "done_file"}``; every finished prediction writes its
     ``done_file``. The separate RT-DETR's detections are shared between this worker's passes
-    (:class:`~cod_core.engine.ImageDetectionCache`).
+    (:class:`~cod_core.engine.ImageDetectionCache`). ``data_root``: the frames to predict
+    (default: each checkpoint config's root).
     """
     from cod_core.benchmark.shared_head import predict_matching_shared_head
     from cod_core.engine import ImageDetectionCache, predict_methods
@@ -127,7 +130,7 @@ def predict_jobs(*, groups: list[dict[str, Any]], claims: str) -> None:
                 calib_noise=group["calib_noise"],
                 seed=group["seed"],
                 split=group["split"],
-                data_root=group.get("data_root"),
+                data_root=data_root,
             )
         else:
             predict_methods(
@@ -139,7 +142,7 @@ def predict_jobs(*, groups: list[dict[str, Any]], claims: str) -> None:
                 calib_noise=group["calib_noise"],
                 seed=group["seed"],
                 split=group["split"],
-                data_root=group.get("data_root"),
+                data_root=data_root,
                 progress=False,
                 image_cache=image_cache,
             )

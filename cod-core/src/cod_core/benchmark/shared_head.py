@@ -41,6 +41,7 @@ def predict_matching_shared_head(
     from cod_core.engine import load_checkpoint, parse_calibration_noise, write_result_frame
     from cod_core.engine.data import FrameOrder, batches, build_dataset, frame_loader
     from cod_core.engine.evaluation import batch_frames
+    from cod_core.engine.predict import prediction_data_config
     from cod_core.fusion import baselines
     from cod_eval import write_kitti_file
 
@@ -49,8 +50,7 @@ def predict_matching_shared_head(
     lidar.eval()
     cod.eval()
     class_names = tuple(config["model"]["class_names"])
-    if data_root is not None:
-        config = {**config, "data": {**config["data"], "root": data_root}}
+    config = prediction_data_config(config, data_root=data_root)
     noise = parse_calibration_noise(calib_noise, seed=seed)
     frames = build_dataset(config, split, train=False, calibration_noise=noise, seed=seed)
     loader = frame_loader(

@@ -270,10 +270,6 @@ class BenchmarkRun:
 
     def stage_predict(self, data: dict[str, Any]) -> dict[str, Any]:
         groups = self.prediction_groups()
-        for group in groups:
-            # the frames of this run's data stage (what evaluate scores against), not the root
-            # a checkpoint's config remembers from its training
-            group["data_root"] = str(data["root"])
         done_files = [Path(o["done_file"]) for g in groups for o in g["outputs"]]
         slots = min(parallel_slots(self.plan), len(groups))
         if groups:
@@ -288,7 +284,13 @@ class BenchmarkRun:
                         Job(
                             name=f"predict{i}",
                             function="cod_core.benchmark.jobs:predict_jobs",
-                            kwargs={"groups": groups, "claims": str(claims)},
+                            # the frames of this run's data stage (what evaluate scores
+                            # against), not the root a checkpoint's config remembers
+                            kwargs={
+                                "groups": groups,
+                                "claims": str(claims),
+                                "data_root": str(data["root"]),
+                            },
                         )
                         for i in range(slots)
                     ],

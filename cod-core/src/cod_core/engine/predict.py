@@ -42,7 +42,14 @@ from cod_core.kitti_objects import MAX_CAMERA_TILT, camera_tilt
 from cod_eval import write_kitti_file
 from cod_eval.atomic import atomic_write_text
 
-__all__ = ["METHODS", "ImageDetectionCache", "MethodError", "predict", "predict_methods"]
+__all__ = [
+    "METHODS",
+    "ImageDetectionCache",
+    "MethodError",
+    "predict",
+    "predict_methods",
+    "prediction_data_config",
+]
 
 METHODS = ("cod", "projection", "matching")
 RECTIFIED_FRAME = "rectified camera of the dataset's own calibration"
@@ -175,6 +182,24 @@ def _meta(**fields: Any) -> str:
     return json.dumps(fields, indent=2, default=str) + "\n"
 
 
+def prediction_data_config(
+    config: Mapping[str, Any],
+    *,
+    data_root: str | Path | None = None,
+    dataset: str | None = None,
+) -> dict[str, Any]:
+    """A deep copy of a checkpoint's run ``config`` whose ``data`` reads ``dataset`` under
+    ``data_root`` (each None: the checkpoint's own); another dataset drops the checkpoint's
+    ``data.options``, which are its dataset's."""
+    data_config = json.loads(json.dumps(config))
+    if dataset is not None and dataset != data_config["data"]["dataset"]:
+        data_config["data"]["dataset"] = dataset
+        data_config["data"]["options"] = {}
+    if data_root is not None:
+        data_config["data"]["root"] = str(data_root)
+    return data_config
+
+
 def predict(
     *,
     checkpoint: str | Path,
@@ -267,12 +292,7 @@ def predict_methods(
     for method in methods:
         _check_method(method, kind, image_kind, checkpoint)
     set_thread_pools(config["runtime"]["threads"])
-    data_config = json.loads(json.dumps(config))  # a deep copy
-    if dataset is not None and dataset != data_config["data"]["dataset"]:
-        data_config["data"]["dataset"] = dataset
-        data_config["data"]["options"] = {}  # the checkpoint's options are its dataset's
-    if data_root is not None:
-        data_config["data"]["root"] = str(data_root)
+    data_config = prediction_data_config(config, data_root=data_root, dataset=dataset)
     noise = parse_calibration_noise(calib_noise, seed=seed)
     frames = build_dataset(data_config, split, train=False, calibration_noise=noise, seed=seed)
     image_key = ()
