@@ -2,7 +2,8 @@
 
 A third-party detector installed as a ``cod`` plugin is collected here too and gets these checks
 for free: its presets build, forward and backward on a toy batch, Detector3D output shapes in
-training and eval mode, an empty point cloud, determinism in eval.
+training and eval mode, an empty point cloud, determinism in eval, float32 losses and boxes
+under autocast (mixed-precision training).
 """
 
 from __future__ import annotations
@@ -139,3 +140,38 @@ def test_empty_point_cloud(name: str) -> None:
             output = model(batch)
         _check_detections(output, 2, len(CLASS_NAMES))
         assert len(output.detections[1]) == 0
+
+
+#: bfloat16, which the engine picks on a GPU that has it; float16 (older GPUs) in the slow suite
+AUTOCAST_DTYPES = [
+    pytest.param(torch.bfloat16, id="bf16"),
+    pytest.param(torch.float16, id="fp16", marks=pytest.mark.slow),
+]
+
+
+@pytest.mark.parametrize("dtype", AUTOCAST_DTYPES)
+@pytest.mark.parametrize("name", DETECTOR_NAMES)
+def test_under_autocast_losses_and_detections_are_float32(name: str, dtype, toy_batch) -> None:
+    """Mixed-precision training (``optimization.amp`` on CUDA; CPU autocast stands in here):
+    the features may be low precision, the losses and the decoded boxes may not (a bfloat16
+    box centre at x = 40 m is rounded to a 0.25 m grid; a float16 loss sum overflows at
+    65504), see
+    :mod:`cod_core.mixed_precision`."""
+    torch.manual_seed(0)
+    model = _spec(name).create("tiny", CLASS_NAMES).train()
+    with torch.autocast("cpu", dtype=dtype):
+        output = model(toy_batch)
+    _check_detections(output, len(toy_batch), len(CLASS_NAMES))
+    for key, loss in output.losses.items():
+        assert loss.dtype == torch.float32 and loss.dim() == 0 and torch.isfinite(loss), key
+    for det in output.detections:
+        assert det.boxes.dtype == det.scores.dtype == torch.float32
+    if output.losses:
+        sum(output.losses.values()).backward()
+        grads = [p.grad for p in model.parameters() if p.grad is not None]
+        assert grads and all(g.dtype == torch.float32 and torch.isfinite(g).all() for g in grads)
+    model.eval()
+    with torch.no_grad(), torch.autocast("cpu", dtype=dtype):
+        output = model(toy_batch)
+    _check_detections(output, len(toy_batch), len(CLASS_NAMES))
+    assert all(d.boxes.dtype == d.scores.dtype == torch.float32 for d in output.detections)

@@ -80,17 +80,21 @@ def eight_frames(source: str, tmp_path_factory: pytest.TempPathFactory) -> list:
     return frames
 
 
-def run_overfit(name: str, frames: list, steps: int) -> float:
-    """Train ``name``'s tiny preset (Car only) ``steps`` steps on ``frames``; its AP on them."""
+def run_overfit(
+    name: str, frames: list, steps: int, autocast_dtype: torch.dtype | None = None
+) -> float:
+    """Train ``name``'s tiny preset (Car only) ``steps`` steps on ``frames`` (under CPU
+    autocast with ``autocast_dtype``); its AP on them (evaluated in float32)."""
     from cod_core.engine.short_training import kitti_ap, train_steps
 
     torch.manual_seed(0)
     model = get_detector(name).create("tiny", class_names=("Car",))
     start, cpu = time.perf_counter(), time.process_time()
-    train_steps(model, frames, steps=steps, batch_size=2, lr=3e-3)
+    train_steps(model, frames, steps=steps, batch_size=2, lr=3e-3, autocast_dtype=autocast_dtype)
     ap = kitti_ap(model, frames)  # Car, 3D, moderate, R40, IoU 0.5
     print(
-        f"{name} tiny: Car 3D moderate R40 AP {ap:.2f} in {time.perf_counter() - start:.0f} s"
+        f"{name} tiny{'' if autocast_dtype is None else f' ({autocast_dtype})'}:"
+        f" Car 3D moderate R40 AP {ap:.2f} in {time.perf_counter() - start:.0f} s"
         f" wall, {time.process_time() - cpu:.0f} s CPU"
     )
     return ap
@@ -136,3 +140,17 @@ def test_centre_detector_overfits_eight_frames(
 ) -> None:
     frames = eight_frames(source, tmp_path_factory)
     assert run_overfit(name, frames, steps=steps) >= 90.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("name", "source", "steps"),
+    [("pointpillars", "toy", 80), ("pillarnet", "toy-sparse-ground", 300)],
+)
+def test_the_learning_gate_passes_under_bfloat16_autocast(
+    name: str, source: str, steps: int, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    """The learning gate's two overfits, trained under bfloat16 autocast (what the engine's
+    mixed precision uses on a GPU that has it) with the same steps, still reach AP >= 90."""
+    frames = eight_frames(source, tmp_path_factory)
+    assert run_overfit(name, frames, steps=steps, autocast_dtype=torch.bfloat16) >= 90.0

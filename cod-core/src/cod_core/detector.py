@@ -32,7 +32,10 @@ class Detector3D(Protocol):
 
     The detector reads ``batch.points`` (list of (N_i, 4) LiDAR-frame tensors) and, for losses,
     ``batch.targets`` (``boxes3d`` (M, 7) LiDAR frame and ``labels`` (M,), label -1 = ignore).
-    ``class_names[i]`` names label ``i`` of its detections.
+    ``class_names[i]`` names label ``i`` of its detections. Under autocast (mixed-precision
+    training) its losses and detections stay float32: cast the head's outputs and compute
+    losses and boxes inside :func:`cod_core.mixed_precision.float32_region` (the conformance
+    test checks it for every registered detector).
     """
 
     class_names: tuple[str, ...]

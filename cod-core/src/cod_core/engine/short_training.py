@@ -95,11 +95,14 @@ def train_steps(
     weight_decay: float = 0.01,
     seed: int = 0,
     precise_bn: bool = True,
+    autocast_dtype: torch.dtype | None = None,
 ) -> list[float]:
     """AdamW with one-cycle learning rate for ``steps`` batches of shuffled ``frames``.
 
     With ``precise_bn`` the BatchNorm statistics are recomputed on ``frames`` at the end
-    (:func:`recalibrate_batchnorm`). Returns the total loss of every step.
+    (:func:`recalibrate_batchnorm`). ``autocast_dtype`` (bfloat16 or float16) runs each
+    forward under CPU autocast, as the engine's mixed precision does on CUDA (tests of that
+    path; float16 without a gradient scaler). Returns the total loss of every step.
     """
     generator = torch.Generator().manual_seed(seed)
     model.train()
@@ -114,7 +117,9 @@ def train_steps(
             order += torch.randperm(len(frames), generator=generator).tolist()
         chosen, order = order[:batch_size], order[batch_size:]
         batch = collate([frames[i] for i in chosen], None)
-        losses = model(batch).losses
+        with torch.autocast("cpu", dtype=autocast_dtype or torch.bfloat16,
+                            enabled=autocast_dtype is not None):  # fmt: skip
+            losses = model(batch).losses
         total = sum(losses.values())
         optimizer.zero_grad(set_to_none=True)
         total.backward()

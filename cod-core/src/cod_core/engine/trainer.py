@@ -55,6 +55,7 @@ from cod_core.engine.progress import RunLog, progress_bar
 from cod_core.engine.signals import StopRequest
 from cod_core.engine.threads import set_thread_pools
 from cod_core.errors import CodInputError
+from cod_core.mixed_precision import autocast_settings
 from cod_eval.atomic import atomic_write_text
 
 __all__ = ["TrainResult", "seed_everything", "train"]
@@ -137,10 +138,10 @@ class _Run:
         self.optimizer = build_optimizer(self.model, opt)
         self.scheduler = build_scheduler(self.optimizer, opt, total_steps=self.total_steps)
         self.ema = ModelEMA(self.model, decay=opt["ema_decay"]) if opt["ema"] else None
-        self.amp = bool(opt["amp"]) and context.device.type == "cuda"
-        bf16 = self.amp and torch.cuda.is_bf16_supported()
-        self.amp_dtype = torch.bfloat16 if bf16 else torch.float16
-        self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp and not bf16)
+        self.amp, self.amp_dtype = autocast_settings(context.device, enabled=bool(opt["amp"]))
+        self.scaler = torch.amp.GradScaler(  # float16's range needs the scaler, bfloat16's not
+            context.device.type, enabled=self.amp and self.amp_dtype == torch.float16
+        )
         forward = _LossForward(self.model)
         if context.distributed:
             # the fusion may leave parameters without gradient in a step; a bare detector does not
@@ -268,7 +269,11 @@ class _Run:
     def train_step(self, batch: Any) -> tuple[float, dict[str, float]]:
         batch = batch.to(self.context.device)
         batch.needs_detections = False  # a step reads the losses only (models may skip decoding)
-        autocast = torch.autocast("cuda", dtype=self.amp_dtype) if self.amp else nullcontext()
+        autocast = (
+            torch.autocast(self.context.device.type, dtype=self.amp_dtype)
+            if self.amp
+            else nullcontext()
+        )
         with autocast:
             total, parts = self.forward(batch)
         self.optimizer.zero_grad(set_to_none=True)

@@ -23,6 +23,7 @@ from torch import Tensor
 
 from cod_core.fusion.config import FusionConfig
 from cod_core.fusion.queries import LidarQueries, SampleQueries, pad_queries, top_detections
+from cod_core.mixed_precision import float32_region
 from cod_core.rtdetr.targets import DetectionTarget
 from cod_core.structures import Annotations, Batch, Detections3D
 
@@ -224,6 +225,7 @@ def class_gates(class_names: tuple[str, ...], config: FusionConfig) -> Tensor:
     return torch.tensor([config.gate_for(name) for name in class_names], dtype=torch.float64)
 
 
+@float32_region()  # geometry and matching in float32 under autocast
 def training_queries(
     detections: list[Detections3D],
     batch: Batch,

@@ -16,6 +16,7 @@ import torch
 from cod_core.fusion.config import FusionConfig
 from cod_core.fusion.queries import LidarQueries
 from cod_core.fusion.scoring import combine_scores
+from cod_core.mixed_precision import float32_region
 from cod_core.rtdetr.box_ops import pairwise_box_iou
 from cod_core.rtdetr.outputs import RTDETROutput
 from cod_core.rtdetr.postprocessor import RTDETRPostProcessor
@@ -37,6 +38,7 @@ def empty_consistent(device: torch.device | str) -> ConsistentDetections:
 
 
 @torch.no_grad()
+@float32_region()
 def consistent_detections(
     batch: Batch,
     queries: LidarQueries,

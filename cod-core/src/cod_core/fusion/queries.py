@@ -16,6 +16,7 @@ from torch import Tensor
 
 from cod_core.fusion.config import FusionConfig
 from cod_core.fusion.reference import FILLER_BOX, reference_boxes
+from cod_core.mixed_precision import float32_region
 from cod_core.structures import Batch, Detections3D
 
 __all__ = ["LidarQueries", "SampleQueries", "inference_queries", "pad_queries", "top_detections"]
@@ -145,6 +146,7 @@ def top_detections(detections: Detections3D, *, threshold: float, limit: int) ->
     return rows[order][:limit]
 
 
+@float32_region()  # the projection in float32 under autocast
 def inference_queries(
     detections: list[Detections3D], batch: Batch, config: FusionConfig
 ) -> LidarQueries:

@@ -26,6 +26,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from cod_core.mixed_precision import float32_region
+
 from .box_ops import box_cxcywh_to_xyxy, elementwise_box_iou, elementwise_generalized_box_iou
 from .distributed import average_count
 from .matcher import HungarianMatcher, MatchIndices
@@ -116,7 +118,8 @@ class RTDETRCriterion:
             "giou": self.weight_giou * giou / num_boxes,
         }
 
-    def __call__(
+    @float32_region()  # matching and losses in float32 under autocast (RT-DETR runs its
+    def __call__(  # criterion outside autocast; the outputs' logits and boxes are float32)
         self,
         outputs: RTDETROutput,
         targets: Sequence[Any],

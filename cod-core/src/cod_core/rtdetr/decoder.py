@@ -14,6 +14,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from cod_core.mixed_precision import as_float32
+
 from .attention_mask import build_self_attention_mask
 from .box_ops import inverse_sigmoid
 from .deformable_attention import MSDeformableAttention
@@ -241,7 +243,9 @@ class RTDETRDecoder(nn.Module):
             extra.validate(batch_size=b, hidden_dim=self.hidden_dim)
             num_extra = extra.boxes.shape[1]
             extra_valid = extra.valid
-            boxes = extra.boxes.to(memory.dtype)
+            # reference boxes stay (at least) float32 under autocast: bfloat16 rounds a
+            # normalized coordinate near 1 to steps of 1/256 (5 px of a KITTI image)
+            boxes = extra.boxes.to(torch.promote_types(memory.dtype, torch.float32))
             if extra_valid is not None:
                 filler = boxes.new_tensor(_PADDED_EXTRA_BOX).expand_as(boxes)
                 boxes = torch.where(extra_valid[..., None], boxes, filler)
@@ -303,13 +307,13 @@ class RTDETRDecoder(nn.Module):
         for i, layer in enumerate(self.layers):
             query_pos = self.query_pos_head(reference)
             tgt = layer(tgt, reference.unsqueeze(2), memory, shapes, mask, query_pos)
-            delta = self.bbox_heads[i](tgt)
+            delta = as_float32(self.bbox_heads[i](tgt))  # refinement in float32 (autocast)
             refined = (delta + inverse_sigmoid(reference)).sigmoid()
             if self.training and previous is not None:
                 boxes_per_layer.append((delta + inverse_sigmoid(previous)).sigmoid())
             else:
                 boxes_per_layer.append(refined)
-            logits_per_layer.append(self.score_heads[i](tgt))
+            logits_per_layer.append(as_float32(self.score_heads[i](tgt)))
             previous = refined
             reference = refined.detach() if self.training else refined
         return tgt, torch.stack(logits_per_layer), torch.stack(boxes_per_layer)

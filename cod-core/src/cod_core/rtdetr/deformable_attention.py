@@ -15,6 +15,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from cod_core.mixed_precision import as_float32
+
 __all__ = ["MSDeformableAttention", "deformable_attention_core"]
 
 
@@ -48,8 +50,14 @@ def deformable_attention_core(
         v = per_level[level].flatten(2).transpose(1, 2).reshape(b * n_heads, head_dim, h, w)
         # (B, Q, heads, P, 2) -> (B*heads, Q, P, 2)
         g = grids[:, :, :, level].transpose(1, 2).flatten(0, 1)
-        sampled.append(
-            F.grid_sample(v, g, mode="bilinear", padding_mode="zeros", align_corners=False)
+        sampled.append(  # float32 under autocast, as CUDA autocast runs grid_sample
+            F.grid_sample(
+                as_float32(v),
+                as_float32(g),
+                mode="bilinear",
+                padding_mode="zeros",
+                align_corners=False,
+            )
         )  # (B*heads, Dh, Q, P)
     # (B*heads, Dh, Q, L*P) weighted by (B*heads, 1, Q, L*P)
     stacked = torch.stack(sampled, dim=-2).flatten(-2)

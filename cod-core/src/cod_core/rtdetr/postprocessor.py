@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from cod_core.mixed_precision import float32_region
+
 from .box_ops import box_cxcywh_to_xyxy
 from .outputs import QueryGroupOutput, RTDETROutput
 
@@ -48,6 +50,7 @@ class RTDETRPostProcessor:
         return box_cxcywh_to_xyxy(boxes) * scale
 
     @torch.no_grad()
+    @float32_region()
     def __call__(self, outputs: RTDETROutput) -> list[Detections2D]:
         logits, boxes = outputs.logits, outputs.boxes
         b, q, c = logits.shape

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
+from cod_core.mixed_precision import as_float32
+
 from .mlp import MLP
 
 __all__ = ["QuerySelection", "SelectedQueries", "generate_anchors", "prior_prob_bias"]
@@ -118,7 +120,7 @@ class QuerySelection(nn.Module):
                 grid_size=self.grid_size,
                 eps=self.eps,
                 device=memory.device,
-                dtype=memory.dtype,
+                dtype=torch.promote_types(memory.dtype, torch.float32),
                 invalid_logit=float("inf") if self.topk_invalid_anchors else 0.0,
             )
             self._anchor_cache[key] = (logits, valid, int(valid.sum()))
@@ -138,8 +140,9 @@ class QuerySelection(nn.Module):
                 f"{1 - self.eps}); need num_queries={self.num_queries}"
             )
         features = self.enc_output(memory * valid.to(memory.dtype))
-        class_logits = self.enc_score_head(features)
-        box_logits = self.enc_bbox_head(features) + anchor_logits
+        # the heads' outputs in float32 under autocast (boxes and scores, not features)
+        class_logits = as_float32(self.enc_score_head(features))
+        box_logits = as_float32(self.enc_bbox_head(features)) + anchor_logits
         ranking = class_logits.max(-1).values
         if not self.topk_invalid_anchors:  # invalid anchors can never be chosen
             ranking = ranking.masked_fill(~valid[..., 0], float("-inf"))

@@ -23,6 +23,7 @@ import torch
 from torch import nn
 
 from cod_core.detector import Detector3DOutput
+from cod_core.mixed_precision import float32_region, float32_tensors
 from cod_core.structures import Batch, Detections3D
 from cod_detectors.models.anchor_head import AnchorHeadSingle, anchor_configs_for
 from cod_detectors.ops.voxelize import batch_hard_voxelize, grid_size
@@ -75,9 +76,23 @@ def anchor_detector_output(
     """Run ``head`` on BEV features ``(B, C, H, W)``: losses when ``targets`` are given (train
     and eval mode), detections when ``decode`` (empty ones otherwise); a sample with
     ``has_points[i]`` False gets none."""
-    preds = head(bev)
+    preds = float32_tensors(head(bev))
+    with float32_region():  # losses and box decoding in float32 under autocast
+        return _head_output(head, preds, targets, has_points, device=bev.device,
+                            batch_size=len(bev), decode=decode)  # fmt: skip
+
+
+def _head_output(
+    head: AnchorHeadSingle,
+    preds: dict[str, torch.Tensor],
+    targets: Sequence[Any] | None,
+    has_points: Sequence[bool] | None,
+    *,
+    device: torch.device,
+    batch_size: int,
+    decode: bool,
+) -> Detector3DOutput:
     losses: dict[str, torch.Tensor] = {}
-    device = bev.device
     if targets is not None:
         losses = head.loss(
             preds,
@@ -86,7 +101,7 @@ def anchor_detector_output(
         )
     if not decode:
         return Detector3DOutput(
-            losses=losses, detections=[Detections3D.empty(device=device) for _ in range(len(bev))]
+            losses=losses, detections=[Detections3D.empty(device=device) for _ in range(batch_size)]
         )
     detections = head.predict(preds)
     if has_points is not None:

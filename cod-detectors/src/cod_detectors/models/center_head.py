@@ -31,6 +31,7 @@ from torch import nn
 
 from cod_core.detector import Detector3DOutput
 from cod_core.geometry.nms import rotated_nms
+from cod_core.mixed_precision import float32_region, float32_tensors
 from cod_core.structures.annotations import Annotations
 from cod_core.structures.detections import Detections3D
 from cod_detectors.ops.center_coder import CODE_SIZE, CenterBoxCoder
@@ -265,9 +266,23 @@ def center_detector_output(
 
     Losses are computed whenever the batch carries targets, in training and in eval mode (a
     validation loss); objects labelled -1 (ignore) are not targets. A sample without any point
-    in the detector's range (``has_points[i]`` False) gets no detections.
+    in the detector's range (``has_points[i]`` False) gets no detections. Under autocast the
+    losses and the decoding run in float32 (:mod:`cod_core.mixed_precision`).
     """
-    preds = head(features)
+    preds = float32_tensors(head(features))
+    with float32_region():
+        return _head_output(head, preds, features, targets, has_points, decode=decode)
+
+
+def _head_output(
+    head: CenterHead,
+    preds: dict[str, torch.Tensor],
+    features: torch.Tensor,
+    targets: Sequence[Annotations] | None,
+    has_points: Sequence[bool],
+    *,
+    decode: bool,
+) -> Detector3DOutput:
     losses: dict[str, torch.Tensor] = {}
     if targets is not None:
         device = features.device

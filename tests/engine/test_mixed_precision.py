@@ -1,0 +1,53 @@
+"""The training step's mixed-precision path (``optimization.amp``), which the engine takes on
+CUDA only: here it runs on CPU autocast, with the settings a GPU would get."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+import torch
+
+from cod_core.engine import train
+from cod_core.engine.checkpoint import read_checkpoint
+from cod_core.mixed_precision import autocast_settings
+
+
+def _train_losses(out_dir) -> list[dict]:
+    lines = (out_dir / "log.jsonl").read_text().splitlines()
+    return [r for r in map(json.loads, lines) if r["type"] == "train"]
+
+
+def test_amp_is_off_on_cpu_and_when_disabled() -> None:
+    assert autocast_settings(torch.device("cpu"), enabled=True) == (False, torch.float32)
+    assert autocast_settings(torch.device("cuda"), enabled=False) == (False, torch.float32)
+
+
+@pytest.mark.parametrize(
+    "dtype",
+    [pytest.param(torch.bfloat16, id="bf16"),
+     pytest.param(torch.float16, id="fp16-gradient-scaler", marks=pytest.mark.slow)],
+)  # fmt: skip
+def test_a_mixed_precision_training_runs_and_tracks_the_float32_one(
+    run_config, tmp_path, monkeypatch, dtype
+) -> None:
+    config = run_config("optimization.max_steps=3", kind="cod")
+    plain = train(config, out_dir=tmp_path / "fp32", progress=False)
+    monkeypatch.setattr(
+        "cod_core.engine.trainer.autocast_settings", lambda device, enabled: (enabled, dtype)
+    )
+    mixed = train(config, out_dir=tmp_path / "amp", progress=False)
+    assert plain.steps == mixed.steps == 3
+    first_plain, first_mixed = (_train_losses(tmp_path / d)[0] for d in ("fp32", "amp"))
+    assert first_plain["step"] == first_mixed["step"] == 1
+    # the same weights and batch: the first loss differs by rounding only, so autocast was on
+    assert first_mixed["loss"] != first_plain["loss"]
+    assert math.isclose(first_mixed["loss"], first_plain["loss"], rel_tol=0.05)
+    assert all(math.isfinite(r["loss"]) for r in _train_losses(tmp_path / "amp"))
+    state = read_checkpoint(mixed.last_checkpoint)
+    weights = state["model"]
+    assert all(v.dtype == torch.float32 for v in weights.values() if v.is_floating_point())
+    assert all(torch.isfinite(v).all() for v in weights.values() if v.is_floating_point())
+    scaler_used = bool(state["scaler"])  # GradScaler's state is empty when it is disabled
+    assert scaler_used == (dtype == torch.float16)
