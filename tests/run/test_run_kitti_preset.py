@@ -1,6 +1,7 @@
 """The GPU path's models (``--preset kitti``: OpenPCDet's layer plans, RT-DETR-R18) run through
 every stage of ``cod run`` on CPU, on the six real KITTI frames with a 4 / 2 split and a few steps
-(slow: minutes on two cores; no CUDA, AMP or torchrun here, which need a GPU)."""
+(slow: minutes on two cores; no CUDA here: mixed precision is tested on CPU autocast in
+``tests/*/test_mixed_precision.py``, torchrun on CPU in ``test_run_devices.py``)."""
 
 from __future__ import annotations
 
