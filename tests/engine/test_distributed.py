@@ -104,3 +104,50 @@ def test_cod_train_devices_2_launches_torchrun_and_rank0_writes(synthetic_root, 
     evals = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()
              if '"type": "eval"' in line]  # fmt: skip
     assert len(evals) == 1 and "map/3d/moderate" in evals[0]["metrics"]
+
+
+_RESUMABLE_RUN = """
+import sys
+sys.path.insert(0, {tests!r})
+import standin_detector
+from cod_core.plugins import registry
+registry().register(standin_detector, name="engine-standin-plugin")
+from cod_core.engine import load_run_config, train
+out, mode = sys.argv[1], sys.argv[2]
+config = load_run_config("tiny", overrides=sys.argv[3:])
+stop = 2 if mode == "first" else None
+train(config, out_dir=out, progress=False, resume=mode == "resume", stop_at_step=stop)
+"""
+
+
+def _torchrun(out: Path, mode: str, overrides: list[str]) -> None:
+    script = out.parent / "resumable_run.py"  # torchrun runs a file
+    script.write_text(textwrap.dedent(_RESUMABLE_RUN).format(tests=str(Path(__file__).parent)))
+    command = [sys.executable, "-m", "torch.distributed.run", "--standalone",
+               "--nproc-per-node=2", str(script), str(out), mode, *overrides]  # fmt: skip
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    result = subprocess.run(command, env=env, text=True, capture_output=True, timeout=TIMEOUT)
+    assert result.returncode == 0, result.stderr[-3000:]
+
+
+@pytest.mark.slow
+def test_a_resumed_two_process_run_reaches_the_uninterrupted_weights(synthetic_root, tmp_path):
+    """Each rank resumes its own random states (``rng_ranks``): the fusion's training queries
+    and RT-DETR's denoising queries draw from them, and with rank 0's states on every rank the
+    resumed run trained other weights than the uninterrupted one."""
+    overrides = ["model.kind=cod", "model.detector=engine-standin", f"data.root='{synthetic_root}'",
+                 "data.options.frames=10", "optimization.batch_size=1", "optimization.max_steps=4",
+                 "runtime.num_workers=0", "runtime.log_every=1", "eval.every_epochs=0",
+                 "eval.precise_bn_frames=0"]  # fmt: skip
+    whole, halves = tmp_path / "whole", tmp_path / "halves"
+    _torchrun(whole, "full", overrides)
+    _torchrun(halves, "first", overrides)
+    stopped = read_checkpoint(halves / "checkpoints" / "last.pt")
+    assert stopped["step"] == 2 and len(stopped["rng_ranks"]) == 2
+    assert not torch.equal(stopped["rng_ranks"][0]["torch"], stopped["rng_ranks"][1]["torch"])
+    _torchrun(halves, "resume", overrides)
+    a = read_checkpoint(whole / "checkpoints" / "last.pt")
+    b = read_checkpoint(halves / "checkpoints" / "last.pt")
+    assert a["step"] == b["step"] == 4
+    for name, value in a["model"].items():
+        torch.testing.assert_close(b["model"][name], value, rtol=0, atol=0, msg=name)

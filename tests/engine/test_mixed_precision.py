@@ -11,7 +11,7 @@ import torch
 
 from cod_core.engine import train
 from cod_core.engine.checkpoint import read_checkpoint
-from cod_core.mixed_precision import autocast_settings
+from cod_core.mixed_precision import autocast_settings, load_scaler_state
 
 
 def _train_losses(out_dir) -> list[dict]:
@@ -51,3 +51,32 @@ def test_a_mixed_precision_training_runs_and_tracks_the_float32_one(
     assert all(torch.isfinite(v).all() for v in weights.values() if v.is_floating_point())
     scaler_used = bool(state["scaler"])  # GradScaler's state is empty when it is disabled
     assert scaler_used == (dtype == torch.float16)
+
+
+def test_a_float16_gpu_is_not_given_emulated_bfloat16(monkeypatch) -> None:
+    """torch's ``is_bf16_supported()`` says yes on any GPU that can store bfloat16 (V100, T4),
+    where its arithmetic is emulated; only native support picks bfloat16."""
+    calls = []
+
+    def supported(including_emulation: bool = True) -> bool:
+        calls.append(including_emulation)
+        return including_emulation  # an emulating GPU: yes only when emulation counts
+
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", supported)
+    assert autocast_settings(torch.device("cuda"), enabled=True) == (True, torch.float16)
+    assert calls == [False]
+
+
+def test_a_checkpoint_resumes_with_another_precision() -> None:
+    """The empty state of a disabled scaler (a float32 or bfloat16 run) does not fail a resume
+    with float16, and a float16 run's state does not fail one without a scaler."""
+    enabled, disabled = torch.amp.GradScaler("cpu"), torch.amp.GradScaler("cpu", enabled=False)
+    with pytest.raises(RuntimeError):
+        enabled.load_state_dict(disabled.state_dict())  # what the engine used to do
+    load_scaler_state(enabled, disabled.state_dict())
+    assert enabled.get_scale() == 65536.0  # a fresh scale
+    saved = torch.amp.GradScaler("cpu", init_scale=512.0)  # a float16 run's scale
+    load_scaler_state(enabled, saved.state_dict())
+    assert enabled.get_scale() == 512.0
+    load_scaler_state(disabled, saved.state_dict())
+    assert not disabled.is_enabled()

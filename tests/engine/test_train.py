@@ -143,3 +143,21 @@ def test_expected_identity_and_weights_that_do_not_fit(run_config, tmp_path):
                                                                         "format_version")})  # fmt: skip
     with pytest.raises(CheckpointError, match="weights do not fit the model"):
         load_checkpoint(last)
+
+
+def test_an_older_checkpoints_gpu_states_restore_on_fewer_gpus(monkeypatch):
+    """Checkpoints before per-rank states held every visible GPU's generator state; resumed
+    where fewer GPUs are visible, only those are restored (torch raised IndexError)."""
+    from cod_core.engine.checkpoint import capture_rng, restore_rng
+
+    restored = []
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
+    monkeypatch.setattr(torch.cuda, "set_rng_state", lambda s, d: restored.append((s, d)))
+    gpus = [torch.full((4,), 7, dtype=torch.uint8), torch.full((4,), 9, dtype=torch.uint8)]
+    restore_rng({**capture_rng(), "cuda": gpus})  # saved by a run that saw two GPUs
+    assert len(restored) == 1 and restored[0][1] == 0 and torch.equal(restored[0][0], gpus[0])
+    restored.clear()
+    one = torch.full((4,), 3, dtype=torch.uint8)  # a per-process state: onto this rank's GPU
+    restore_rng({**capture_rng(), "cuda": one}, torch.device("cuda", 0))
+    assert len(restored) == 1 and torch.equal(restored[0][0], one)

@@ -25,11 +25,18 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
 from contextlib import ExitStack, contextmanager
+from typing import Any
 
 import torch
 from torch import Tensor
 
-__all__ = ["as_float32", "autocast_settings", "float32_region", "float32_tensors"]
+__all__ = [
+    "as_float32",
+    "autocast_settings",
+    "float32_region",
+    "float32_tensors",
+    "load_scaler_state",
+]
 
 #: the device types whose autocast state the region switches off
 AUTOCAST_DEVICE_TYPES: tuple[str, ...] = ("cuda", "cpu")
@@ -44,7 +51,20 @@ def autocast_settings(device: torch.device, *, enabled: bool) -> tuple[bool, tor
     range needs one."""
     if not enabled or device.type != "cuda":
         return False, torch.float32
-    return True, torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+    # without including_emulation=False torch says yes on any GPU that can store bfloat16
+    # (V100, T4), where bfloat16 arithmetic is emulated and slow
+    native = torch.cuda.is_bf16_supported(including_emulation=False)
+    return True, torch.bfloat16 if native else torch.float16
+
+
+def load_scaler_state(scaler: torch.amp.GradScaler, state: Mapping[str, Any] | None) -> None:
+    """Restore a gradient scaler from a checkpoint's ``scaler`` state when both sides use one.
+
+    A run resumed with another precision than it was saved with (a float32 or bfloat16
+    checkpoint on a float16 GPU, or the reverse) starts a fresh scale: ``GradScaler`` refuses
+    the empty state a disabled scaler saves."""
+    if state and scaler.is_enabled():
+        scaler.load_state_dict(dict(state))
 
 
 @contextmanager

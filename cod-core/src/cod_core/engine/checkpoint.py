@@ -2,7 +2,8 @@
 
 A checkpoint holds ``format``/``format_version``, the resolved ``config``, the model's
 ``identity`` (kind, detector, preset, class list, overrides), ``model`` weights, ``optimizer``,
-``scheduler``, ``ema``, ``scaler``, ``rng`` states (Python, numpy, torch, CUDA), ``epoch``,
+``scheduler``, ``ema``, ``scaler``, ``rng`` states (Python, numpy, torch, CUDA; rank 0's) and
+``rng_ranks`` (every rank's, in rank order: each resumes its own), ``epoch``,
 ``epoch_step`` (batches done in that epoch), ``step``, ``best`` (metric, value, step),
 ``inference`` (the evaluated weights, or None), the
 package ``versions`` and ``metrics`` of the last evaluation. It is written atomically
@@ -32,6 +33,7 @@ __all__ = [
     "check_identity",
     "load_checkpoint",
     "package_versions",
+    "rank_rng",
     "read_checkpoint",
     "restore_rng",
     "write_checkpoint",
@@ -56,8 +58,9 @@ def package_versions() -> dict[str, str]:
     return found
 
 
-def capture_rng() -> dict[str, Any]:
-    """The random states of Python, numpy, torch (and CUDA), as plain lists and tensors."""
+def capture_rng(device: torch.device | None = None) -> dict[str, Any]:
+    """The random states of Python, numpy, torch and, when ``device`` is a CUDA device, that
+    device's generator (one process trains on one device), as plain lists and tensors."""
     kind, keys, pos, has_gauss, cached = np.random.get_state()
     state: dict[str, Any] = {
         "python": random.getstate(),
@@ -65,20 +68,38 @@ def capture_rng() -> dict[str, Any]:
                   "has_gauss": int(has_gauss), "cached": float(cached), "kind": str(kind)},
         "torch": torch.get_rng_state(),
     }  # fmt: skip
-    if torch.cuda.is_available() and torch.cuda.is_initialized():
-        state["cuda"] = torch.cuda.get_rng_state_all()
+    if device is not None and device.type == "cuda":
+        state["cuda"] = torch.cuda.get_rng_state(device)
     return state
 
 
-def restore_rng(state: Mapping[str, Any]) -> None:
+def rank_rng(checkpoint: Mapping[str, Any], *, rank: int, world: int) -> dict[str, Any]:
+    """The random states a rank resumes with: its own (``rng_ranks``, saved by every rank of
+    a distributed run); rank 0's (``rng``) for a checkpoint of another number of processes,
+    which changes the frame order anyway, or one written before ``rng_ranks`` existed."""
+    ranks = checkpoint.get("rng_ranks") or [checkpoint["rng"]]
+    return ranks[rank] if len(ranks) == world else checkpoint["rng"]
+
+
+def restore_rng(state: Mapping[str, Any], device: torch.device | None = None) -> None:
+    """Restore :func:`capture_rng`'s states; the CUDA one onto ``device``. An older
+    checkpoint's list of every visible GPU's state is restored for the GPUs visible now (a
+    resume on fewer GPUs than the run saw)."""
     python = state["python"]
     random.setstate((python[0], tuple(python[1]), python[2]))
     n = state["numpy"]
     keys = n["keys"].numpy().astype(np.uint32)
     np.random.set_state((n["kind"], keys, n["pos"], n["has_gauss"], n["cached"]))
     torch.set_rng_state(state["torch"])
-    if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
+    cuda = state.get("cuda")
+    if cuda is None or not torch.cuda.is_available():
+        return
+    if isinstance(cuda, torch.Tensor):
+        if device is not None and device.type == "cuda":
+            torch.cuda.set_rng_state(cuda, device)
+        return
+    for index, device_state in enumerate(list(cuda)[: torch.cuda.device_count()]):
+        torch.cuda.set_rng_state(device_state, index)
 
 
 def write_checkpoint(path: str | Path, state: Mapping[str, Any]) -> Path:

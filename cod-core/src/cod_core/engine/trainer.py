@@ -33,6 +33,7 @@ from cod_core.engine.checkpoint import (
     CheckpointError,
     capture_rng,
     check_identity,
+    rank_rng,
     read_checkpoint,
     restore_rng,
     write_checkpoint,
@@ -40,7 +41,13 @@ from cod_core.engine.checkpoint import (
 from cod_core.engine.class_balance import frame_class_sets
 from cod_core.engine.config import ConfigError, dump_toml
 from cod_core.engine.data import FrameOrder, batches, build_dataset, frame_loader
-from cod_core.engine.distributed import DistContext, any_rank, mean_over_ranks, setup_distributed
+from cod_core.engine.distributed import (
+    DistContext,
+    any_rank,
+    gather_to_rank0,
+    mean_over_ranks,
+    setup_distributed,
+)
 from cod_core.engine.divergence import divergence_error
 from cod_core.engine.ema import ModelEMA
 from cod_core.engine.evaluation import (
@@ -55,7 +62,7 @@ from cod_core.engine.progress import RunLog, progress_bar
 from cod_core.engine.signals import StopRequest
 from cod_core.engine.threads import set_thread_pools
 from cod_core.errors import CodInputError
-from cod_core.mixed_precision import autocast_settings
+from cod_core.mixed_precision import autocast_settings, load_scaler_state
 from cod_eval.atomic import atomic_write_text
 
 __all__ = ["TrainResult", "seed_everything", "train"]
@@ -180,7 +187,13 @@ class _Run:
         return frames
 
     # ------------------------------------------------------------------ checkpoints
-    def state(self) -> dict[str, Any]:
+    def rng_states(self) -> list[dict[str, Any]] | None:
+        """Every rank's random states on rank 0 (rank order), None on the others; every rank
+        must call it (a collective when distributed)."""
+        return gather_to_rank0(self.context, [capture_rng(self.context.device)])
+
+    def state(self, rng: list[dict[str, Any]]) -> dict[str, Any]:
+        """The checkpoint; ``rng`` from :meth:`rng_states` (each rank resumes its own)."""
         return {
             "config": dict(self.config),
             "identity": model_identity(self.config),
@@ -189,7 +202,8 @@ class _Run:
             "scheduler": self.scheduler.state_dict(),
             "ema": None if self.ema is None else self.ema.state_dict(),
             "scaler": self.scaler.state_dict(),
-            "rng": capture_rng(),
+            "rng": rng[0],  # rank 0's (a single process: its only one)
+            "rng_ranks": rng,
             "epoch": self.epoch,
             "epoch_step": self.epoch_step,
             "step": self.step,
@@ -199,8 +213,9 @@ class _Run:
         }
 
     def save(self) -> None:
+        rng = self.rng_states()
         if self.context.is_main:
-            write_checkpoint(self.checkpoints / "last.pt", self.state())
+            write_checkpoint(self.checkpoints / "last.pt", self.state(rng))
         self.context.barrier()
 
     def resume(self) -> None:
@@ -216,10 +231,11 @@ class _Run:
         self.scheduler.load_state_dict(state["scheduler"])
         if self.ema is not None and state.get("ema"):
             self.ema.load_state_dict(state["ema"])
-        self.scaler.load_state_dict(state["scaler"])
+        load_scaler_state(self.scaler, state.get("scaler"))
         self.epoch, self.epoch_step, self.step = state["epoch"], state["epoch_step"], state["step"]
         self.best = state.get("best")
-        restore_rng(state["rng"])
+        restore_rng(rank_rng(state, rank=self.context.rank, world=self.context.world),
+                    self.context.device)  # fmt: skip
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self) -> None:
@@ -247,8 +263,9 @@ class _Run:
         value = metric_value(metrics, self.metric) if metrics else float("nan")
         if metrics and (self.best is None or value > self.best["value"]):
             self.best = {"metric": self.metric, "value": value, "step": self.step}
+            rng = self.rng_states()  # every rank: metrics were broadcast, so all are here
             if self.context.is_main:
-                write_checkpoint(self.checkpoints / "best.pt", self.state())
+                write_checkpoint(self.checkpoints / "best.pt", self.state(rng))
 
     def precise_bn(self, model: nn.Module) -> nn.Module:
         """A copy of ``model`` with BatchNorm statistics of the first ``eval.precise_bn_frames``
