@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from click.testing import CliRunner
 
 from cod_core.cli.main import build_cli
@@ -74,6 +75,8 @@ def test_every_method_writes_the_layout_that_cod_eval_reads(checkpoints, tmp_pat
     meta = json.loads((tmp_path / "meta.json").read_text())
     assert meta["method"] == method and meta["detector"] == "pointpillars"
     assert meta["preset"] == "tiny" and meta["seed"] == 3
+    auto_device = "cuda:0" if torch.cuda.is_available() else "cpu"  # runtime.device = auto
+    assert meta["device"] == auto_device
     assert meta["calibration_noise"]["rotation_std_rad"] == [0.01] * 3
     assert meta["calibration_noise"]["translation_std_m"] == [0.045] * 3
     assert meta["config"]["model"]["kind"] in ("cod", "lidar") and "cod-core" in meta["versions"]
@@ -157,6 +160,10 @@ def test_bad_inputs_are_one_line(checkpoints, synthetic_root, tmp_path):
                                                str(empty_root), "--dataset", "kitti",
                                                "--out", out], "no split 'train'"),
     }  # fmt: skip
+    if not torch.cuda.is_available():
+        cases["--device cuda without a GPU"] = (
+            ["predict", "--checkpoint", lidar, "--method", "projection", "--device", "cuda",
+             "--out", out], "sees no CUDA GPU; use auto or cpu")  # fmt: skip
     for name, (args, message) in cases.items():
         code, output = _run(*args, "--no-progress")
         assert code == 1, f"{name}: exit {code}: {output}"

@@ -35,11 +35,14 @@ def predict_matching_shared_head(
     seed: int,
     split: str = "val",
     data_root: str | None = None,
+    device: str | None = None,
 ) -> Path:
     """Write ``out_dir/{data,image_only,label_2}`` and ``meta.json`` of the shared-head matching
-    (of the frames under ``data_root``; default the root of ``checkpoint``'s config)."""
+    (of the frames under ``data_root``; default the root of ``checkpoint``'s config), with the
+    models on ``device`` (as :func:`~cod_core.engine.predict.predict`'s)."""
     from cod_core.engine import load_checkpoint, parse_calibration_noise, write_result_frame
     from cod_core.engine.data import FrameOrder, batches, build_dataset, frame_loader
+    from cod_core.engine.distributed import inference_device
     from cod_core.engine.evaluation import batch_frames
     from cod_core.engine.predict import prediction_data_config
     from cod_core.fusion import baselines
@@ -47,8 +50,9 @@ def predict_matching_shared_head(
 
     lidar, config = load_checkpoint(checkpoint)
     cod, cod_config = load_checkpoint(cod_checkpoint)
-    lidar.eval()
-    cod.eval()
+    torch_device = inference_device(device or config["runtime"]["device"])
+    lidar.to(torch_device).eval()
+    cod.to(torch_device).eval()
     class_names = tuple(config["model"]["class_names"])
     config = prediction_data_config(config, data_root=data_root)
     noise = parse_calibration_noise(calib_noise, seed=seed)
@@ -67,8 +71,10 @@ def predict_matching_shared_head(
     try:
         for batch, ground_truth in batches(loader):
             batch.targets = None
-            detections3d = lidar(batch).detections
-            detections = baselines.matching(detections3d, _top_k_detections(cod, batch), batch)
+            on_device = batch.to(torch_device)
+            detections3d = lidar(on_device).detections
+            top_k = _top_k_detections(cod, on_device)
+            detections = baselines.matching(detections3d, top_k, on_device)
             for frame, det, gt in zip(batch_frames(batch), detections, ground_truth):
                 write_result_frame(staging, frame, det, class_names)
                 if gt is not None:
@@ -88,6 +94,7 @@ def predict_matching_shared_head(
                 "split": split,
                 "frames": len(frames),
                 "seconds": round(time.time() - started, 3),
+                "device": str(torch_device),
             },
         )
         for name in ("data", "image_only", "label_2", "meta.json"):

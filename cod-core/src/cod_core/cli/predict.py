@@ -47,9 +47,13 @@ OUT/label_2/ (ground truth of the frames) and OUT/meta.json; nothing is left hal
 @click.option("--batch-size", type=click.IntRange(min=1), default=None, help="Frames per batch.")
 @click.option("--workers", type=click.IntRange(min=0), default=None, help="DataLoader workers.")
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Result folder.")
+@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default=None,
+              help="Where the models run (default: the checkpoint's runtime.device; auto is the "
+                   "first CUDA GPU when there is one).")  # fmt: skip
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
 def predict_command(checkpoint, method, image_checkpoint, dataset, data_root, split, calib_noise,
-                    calib_noise_preset, seed, batch_size, workers, out, no_progress) -> None:  # fmt: skip
+                    calib_noise_preset, seed, batch_size, workers, out, device,
+                    no_progress) -> None:  # fmt: skip
     """Run a checkpoint on a split and write KITTI result files for cod-eval."""
     if calib_noise and calib_noise_preset:
         fail("give --calib-noise or --calib-noise-preset, not both")
@@ -70,6 +74,7 @@ def predict_command(checkpoint, method, image_checkpoint, dataset, data_root, sp
                 progress=not no_progress,
                 batch_size=batch_size,
                 num_workers=workers,
+                device=device,
             )
     except KeyboardInterrupt:  # the staging folder is removed; earlier results stay
         click.echo(f"interrupted; nothing written to {out}", err=True)

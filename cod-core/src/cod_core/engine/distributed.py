@@ -10,6 +10,8 @@ from typing import Any
 import torch
 import torch.distributed as dist
 
+from cod_core.errors import CodInputError
+
 __all__ = ["DistContext", "any_rank", "gather_to_rank0", "mean_over_ranks", "setup_distributed"]
 
 
@@ -46,10 +48,17 @@ class DistContext:
 def _device(preference: str, local_rank: int) -> torch.device:
     if preference == "cuda" or (preference == "auto" and torch.cuda.is_available()):
         if not torch.cuda.is_available():
-            raise RuntimeError("runtime.device = 'cuda' but CUDA is not available")
+            raise CodInputError(f"runtime.device = 'cuda' but this torch ({torch.__version__}) "
+                                "sees no CUDA GPU; use auto or cpu")  # fmt: skip
         torch.cuda.set_device(local_rank)
         return torch.device("cuda", local_rank)
     return torch.device("cpu")
+
+
+def inference_device(preference: str = "auto") -> torch.device:
+    """The device one process predicts on, for ``runtime.device`` (``auto``: the first CUDA
+    GPU when there is one, else the CPU)."""
+    return _device(preference, local_rank=0)
 
 
 def setup_distributed(device: str = "auto") -> DistContext:

@@ -26,6 +26,7 @@ from torch import nn
 
 from cod_core.engine.checkpoint import CheckpointError, load_checkpoint, package_versions
 from cod_core.engine.data import FrameOrder, batches, build_dataset, frame_loader
+from cod_core.engine.distributed import inference_device
 from cod_core.engine.evaluation import batch_frames
 from cod_core.engine.models import input_size
 from cod_core.engine.noise import parse_calibration_noise
@@ -122,8 +123,11 @@ class _Predictor:
         *,
         image_cache: ImageDetectionCache | None = None,
         image_key: tuple = (),
+        device: torch.device | None = None,
     ):
         self.methods, self.kind, self.image_model = methods, kind, image_model
+        # the models' device (moved by the caller); batches are moved here
+        self.device = device or torch.device("cpu")
         self.model = model
         self.detector = model if kind == "lidar" else model.detector3d
         self.image_cache, self.image_key = image_cache, image_key
@@ -144,6 +148,7 @@ class _Predictor:
         from cod_core.fusion import baselines
 
         batch.targets = None
+        batch = batch.to(self.device)  # the result writers bring detections back to the CPU
         out: dict[str, list] = {}
         if "cod" in self.methods:
             fused = self.model(batch)
@@ -214,11 +219,14 @@ def predict(
     progress: bool = True,
     batch_size: int | None = None,
     num_workers: int | None = None,
+    device: str | None = None,
 ) -> Path:
     """Write the result layout of ``method`` on ``split`` to ``out_dir``; returns ``out_dir``.
 
     ``dataset``/``data_root`` default to the checkpoint config's; ``calib_noise`` (None = none)
     is any spec :func:`~cod_core.engine.noise.parse_calibration_noise` takes, seeded by ``seed``.
+    ``device`` (``auto``, ``cpu``, ``cuda``; None: the checkpoint's ``runtime.device``) is where
+    the models run: ``auto`` is the first CUDA GPU when there is one.
 
     Raises:
         CodInputError: bad checkpoint (CheckpointError), method (MethodError), dataset root or
@@ -236,6 +244,7 @@ def predict(
         progress=progress,
         batch_size=batch_size,
         num_workers=num_workers,
+        device=device,
     )
     return written[method]
 
@@ -254,6 +263,7 @@ def predict_methods(
     batch_size: int | None = None,
     num_workers: int | None = None,
     image_cache: ImageDetectionCache | None = None,
+    device: str | None = None,
 ) -> dict[str, Path]:
     """:func:`predict` of several methods of one checkpoint in one pass over the frames.
 
@@ -292,15 +302,18 @@ def predict_methods(
     for method in methods:
         _check_method(method, kind, image_kind, checkpoint)
     set_thread_pools(config["runtime"]["threads"])
+    torch_device = inference_device(device or config["runtime"]["device"])
+    model.to(torch_device)
+    if image_model is not None:
+        image_model.to(torch_device)
     data_config = prediction_data_config(config, data_root=data_root, dataset=dataset)
     noise = parse_calibration_noise(calib_noise, seed=seed)
     frames = build_dataset(data_config, split, train=False, calibration_noise=noise, seed=seed)
     image_key = ()
     if image_checkpoint is not None:
         image_key = (str(Path(image_checkpoint).resolve()), str(data_config["data"]["root"]), split)
-    predictor = _Predictor(
-        methods, model, kind, image_model, image_cache=image_cache, image_key=image_key
-    )
+    predictor = _Predictor(methods, model, kind, image_model, image_cache=image_cache,
+                           image_key=image_key, device=torch_device)  # fmt: skip
     class_names = tuple(config["model"]["class_names"])
     loader = frame_loader(
         frames,
@@ -355,6 +368,7 @@ def predict_methods(
                     camera_frame=GRAVITY_FRAME if tilted else RECTIFIED_FRAME,
                     ground_truth=LABEL_DIR,
                     seconds=seconds,
+                    device=str(torch_device),
                     pass_shared_with=[m for m in methods if m != method],
                     versions=package_versions(),
                     config=config,
