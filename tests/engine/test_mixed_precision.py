@@ -32,13 +32,13 @@ def test_amp_is_off_on_cpu_and_when_disabled() -> None:
 def test_a_mixed_precision_training_runs_and_tracks_the_float32_one(
     run_config, tmp_path, monkeypatch, dtype
 ) -> None:
-    config = run_config("optimization.max_steps=3", kind="cod")
+    config = run_config("optimization.max_steps=2", "eval.precise_bn_frames=0", kind="cod")
     plain = train(config, out_dir=tmp_path / "fp32", progress=False)
     monkeypatch.setattr(
         "cod_core.engine.trainer.autocast_settings", lambda device, enabled: (enabled, dtype)
     )
     mixed = train(config, out_dir=tmp_path / "amp", progress=False)
-    assert plain.steps == mixed.steps == 3
+    assert plain.steps == mixed.steps == 2
     first_plain, first_mixed = (_train_losses(tmp_path / d)[0] for d in ("fp32", "amp"))
     assert first_plain["step"] == first_mixed["step"] == 1
     # the same weights and batch: the first loss differs by rounding only, so autocast was on

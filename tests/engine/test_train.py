@@ -158,6 +158,21 @@ def test_an_older_checkpoints_gpu_states_restore_on_fewer_gpus(monkeypatch):
     restore_rng({**capture_rng(), "cuda": gpus})  # saved by a run that saw two GPUs
     assert len(restored) == 1 and restored[0][1] == 0 and torch.equal(restored[0][0], gpus[0])
     restored.clear()
+    restore_rng({**capture_rng(), "cuda": gpus}, torch.device("cuda", 1))  # rank 1's GPU only
+    assert len(restored) == 1 and torch.equal(restored[0][0], gpus[1])
+    assert restored[0][1] == torch.device("cuda", 1)
+    restored.clear()
     one = torch.full((4,), 3, dtype=torch.uint8)  # a per-process state: onto this rank's GPU
     restore_rng({**capture_rng(), "cuda": one}, torch.device("cuda", 0))
     assert len(restored) == 1 and torch.equal(restored[0][0], one)
+
+
+def test_each_rank_resumes_its_own_random_states():
+    from cod_core.engine.checkpoint import rank_rng
+
+    states = [{"torch": "rank0"}, {"torch": "rank1"}]
+    checkpoint = {"rng": states[0], "rng_ranks": states}
+    assert rank_rng(checkpoint, rank=1, world=2) is states[1]
+    assert rank_rng(checkpoint, rank=0, world=2) is states[0]
+    assert rank_rng(checkpoint, rank=2, world=4) is states[0]  # another world size: rank 0's
+    assert rank_rng({"rng": states[0]}, rank=1, world=2) is states[0]  # an older checkpoint

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from cod_core.fusion import build_consistency_detector, build_image_detector
+from cod_core.fusion.content import sample_memory
 from cod_core.structures import collate
 from cod_core.testing import toy_frames
 
@@ -86,3 +87,19 @@ def test_the_matching_baselines_rtdetr_under_autocast(dtype) -> None:
     with torch.no_grad(), torch.autocast("cpu", dtype=dtype):
         out = model(batch)
     assert all(d.boxes.dtype == d.scores.dtype == torch.float32 for d in out.detections)
+
+
+def test_image_memory_is_sampled_at_the_unrounded_reference_boxes() -> None:
+    """The query content's memory samples at the reference boxes; under autocast (bfloat16
+    feature maps) the sampling still uses the float32 boxes, so it equals a float32 sampling
+    of the same (rounded) maps."""
+    torch.manual_seed(0)
+    feats = [
+        torch.randn(1, 8, 12, 40).to(torch.bfloat16),
+        torch.randn(1, 8, 6, 20).to(torch.bfloat16),
+    ]
+    reference = torch.tensor([[[0.7431, 0.5127, 0.0613, 0.1419], [0.9052, 0.3333, 0.02, 0.05]]])
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        mixed = sample_memory(feats, reference, 3)
+    plain = sample_memory([f.float() for f in feats], reference, 3)
+    assert mixed.dtype == torch.float32 and torch.equal(mixed, plain)

@@ -50,7 +50,7 @@ def predict_matching_shared_head(
 
     lidar, config = load_checkpoint(checkpoint)
     cod, cod_config = load_checkpoint(cod_checkpoint)
-    torch_device = inference_device(device or config["runtime"]["device"])
+    torch_device = inference_device(device or "auto")
     lidar.to(torch_device).eval()
     cod.to(torch_device).eval()
     class_names = tuple(config["model"]["class_names"])

@@ -48,8 +48,8 @@ OUT/label_2/ (ground truth of the frames) and OUT/meta.json; nothing is left hal
 @click.option("--workers", type=click.IntRange(min=0), default=None, help="DataLoader workers.")
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Result folder.")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default=None,
-              help="Where the models run (default: the checkpoint's runtime.device; auto is the "
-                   "first CUDA GPU when there is one).")  # fmt: skip
+              help="Where the models run (default auto: the first CUDA GPU when there is one, "
+                   "else the CPU).")  # fmt: skip
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
 def predict_command(checkpoint, method, image_checkpoint, dataset, data_root, split, calib_noise,
                     calib_noise_preset, seed, batch_size, workers, out, device,

@@ -94,11 +94,18 @@ def restore_rng(state: Mapping[str, Any], device: torch.device | None = None) ->
     cuda = state.get("cuda")
     if cuda is None or not torch.cuda.is_available():
         return
+    own = device is not None and device.type == "cuda"
     if isinstance(cuda, torch.Tensor):
-        if device is not None and device.type == "cuda":
+        if own:
             torch.cuda.set_rng_state(cuda, device)
         return
-    for index, device_state in enumerate(list(cuda)[: torch.cuda.device_count()]):
+    states = list(cuda)
+    if own:  # this process's GPU only (no CUDA context on the others)
+        index = 0 if device.index is None else device.index
+        if index < len(states):
+            torch.cuda.set_rng_state(states[index], device)
+        return
+    for index, device_state in enumerate(states[: torch.cuda.device_count()]):
         torch.cuda.set_rng_state(device_state, index)
 
 

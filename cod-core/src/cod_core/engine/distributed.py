@@ -48,7 +48,7 @@ class DistContext:
 def _device(preference: str, local_rank: int) -> torch.device:
     if preference == "cuda" or (preference == "auto" and torch.cuda.is_available()):
         if not torch.cuda.is_available():
-            raise CodInputError(f"runtime.device = 'cuda' but this torch ({torch.__version__}) "
+            raise CodInputError(f"device 'cuda' asked for, but this torch ({torch.__version__}) "
                                 "sees no CUDA GPU; use auto or cpu")  # fmt: skip
         torch.cuda.set_device(local_rank)
         return torch.device("cuda", local_rank)

@@ -225,8 +225,8 @@ def predict(
 
     ``dataset``/``data_root`` default to the checkpoint config's; ``calib_noise`` (None = none)
     is any spec :func:`~cod_core.engine.noise.parse_calibration_noise` takes, seeded by ``seed``.
-    ``device`` (``auto``, ``cpu``, ``cuda``; None: the checkpoint's ``runtime.device``) is where
-    the models run: ``auto`` is the first CUDA GPU when there is one.
+    ``device`` (``auto``, ``cpu``, ``cuda``; None: ``auto``) is where the models run: ``auto``
+    is the first CUDA GPU when there is one.
 
     Raises:
         CodInputError: bad checkpoint (CheckpointError), method (MethodError), dataset root or
@@ -302,7 +302,7 @@ def predict_methods(
     for method in methods:
         _check_method(method, kind, image_kind, checkpoint)
     set_thread_pools(config["runtime"]["threads"])
-    torch_device = inference_device(device or config["runtime"]["device"])
+    torch_device = inference_device(device or "auto")  # where it runs now, not where it trained
     model.to(torch_device)
     if image_model is not None:
         image_model.to(torch_device)
@@ -311,7 +311,8 @@ def predict_methods(
     frames = build_dataset(data_config, split, train=False, calibration_noise=noise, seed=seed)
     image_key = ()
     if image_checkpoint is not None:
-        image_key = (str(Path(image_checkpoint).resolve()), str(data_config["data"]["root"]), split)
+        image_key = (str(Path(image_checkpoint).resolve()), str(data_config["data"]["root"]), split,
+                     str(torch_device))  # fmt: skip
     predictor = _Predictor(methods, model, kind, image_model, image_cache=image_cache,
                            image_key=image_key, device=torch_device)  # fmt: skip
     class_names = tuple(config["model"]["class_names"])

@@ -261,9 +261,10 @@ class _Run:
         self.history.append(record)
         self.log.write(record)
         value = metric_value(metrics, self.metric) if metrics else float("nan")
+        # a collective, so on every rank whatever the comparison below decides
+        rng = self.rng_states() if metrics else None
         if metrics and (self.best is None or value > self.best["value"]):
             self.best = {"metric": self.metric, "value": value, "step": self.step}
-            rng = self.rng_states()  # every rank: metrics were broadcast, so all are here
             if self.context.is_main:
                 write_checkpoint(self.checkpoints / "best.pt", self.state(rng))
 

@@ -13,6 +13,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from cod_core.mixed_precision import as_float32
+
 __all__ = ["GEOMETRY_FEATURES", "QueryContent", "geometry_features", "sample_memory"]
 
 #: Width of :func:`geometry_features`.
@@ -54,7 +56,10 @@ def sample_memory(feats: list[Tensor], reference: Tensor, points: int) -> Tensor
     grid = torch.stack([grid_x, grid_y], dim=-1) * 2.0 - 1.0  # (B, Q, P, 2) in [-1, 1]
     total = None
     for level in feats:
-        sampled = F.grid_sample(level, grid.to(level.dtype), align_corners=False)  # (B, D, Q, P)
+        # float32 under autocast: a bfloat16 grid would round the reference boxes' sampling
+        # points to steps of 1/256 of the image
+        values = as_float32(level)
+        sampled = F.grid_sample(values, grid.to(values.dtype), align_corners=False)  # (B, D, Q, P)
         mean = sampled.mean(dim=-1).transpose(1, 2)  # (B, Q, D)
         total = mean if total is None else total + mean
     if total is None:

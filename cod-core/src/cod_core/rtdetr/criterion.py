@@ -118,8 +118,10 @@ class RTDETRCriterion:
             "giou": self.weight_giou * giou / num_boxes,
         }
 
-    @float32_region()  # matching and losses in float32 under autocast (RT-DETR runs its
-    def __call__(  # criterion outside autocast; the outputs' logits and boxes are float32)
+    # matching and losses in float32 under autocast (RT-DETR runs its criterion outside
+    # autocast); the outputs' logits and boxes are float32 already
+    @float32_region()
+    def __call__(
         self,
         outputs: RTDETROutput,
         targets: Sequence[Any],

@@ -50,7 +50,9 @@ def deformable_attention_core(
         v = per_level[level].flatten(2).transpose(1, 2).reshape(b * n_heads, head_dim, h, w)
         # (B, Q, heads, P, 2) -> (B*heads, Q, P, 2)
         g = grids[:, :, :, level].transpose(1, 2).flatten(0, 1)
-        sampled.append(  # float32 under autocast, as CUDA autocast runs grid_sample
+        # float32 under autocast (sampling points near 1 would round to steps of 1/256 in
+        # bfloat16); it copies each level's values to float32, a no-op in a float32 run
+        sampled.append(
             F.grid_sample(
                 as_float32(v),
                 as_float32(g),

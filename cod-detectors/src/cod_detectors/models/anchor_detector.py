@@ -92,6 +92,8 @@ def _head_output(
     batch_size: int,
     decode: bool,
 ) -> Detector3DOutput:
+    """Losses and detections of float32 ``preds`` (``cls (B, N, classes)``, ``box (B, N, 7)``,
+    ``dir (B, N, bins)``), called inside the float32 region."""
     losses: dict[str, torch.Tensor] = {}
     if targets is not None:
         losses = head.loss(

@@ -283,6 +283,8 @@ def _head_output(
     *,
     decode: bool,
 ) -> Detector3DOutput:
+    """Losses and detections of float32 ``preds`` (``heatmap (B, classes, H, W)``, ``code
+    (B, 8, H, W)``), called inside the float32 region."""
     losses: dict[str, torch.Tensor] = {}
     if targets is not None:
         device = features.device
