@@ -35,7 +35,8 @@ def test_a_mixed_precision_training_runs_and_tracks_the_float32_one(
     config = run_config("optimization.max_steps=2", "eval.precise_bn_frames=0", kind="cod")
     plain = train(config, out_dir=tmp_path / "fp32", progress=False)
     monkeypatch.setattr(
-        "cod_core.engine.trainer.autocast_settings", lambda device, enabled: (enabled, dtype)
+        "cod_core.engine.mixed_precision_step.autocast_settings",
+        lambda device, enabled: (enabled, dtype),
     )
     mixed = train(config, out_dir=tmp_path / "amp", progress=False)
     assert plain.steps == mixed.steps == 2

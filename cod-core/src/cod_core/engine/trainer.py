@@ -17,7 +17,6 @@ import math
 import random
 import time
 from collections.abc import Mapping
-from contextlib import nullcontext
 from copy import deepcopy as copy_module
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -56,13 +55,13 @@ from cod_core.engine.evaluation import (
     evaluate_model,
     metric_value,
 )
+from cod_core.engine.mixed_precision_step import MixedPrecisionStep
 from cod_core.engine.models import build_model, input_size, model_identity
 from cod_core.engine.optim import build_optimizer, build_scheduler, clip_gradients
 from cod_core.engine.progress import RunLog, progress_bar
 from cod_core.engine.signals import StopRequest
 from cod_core.engine.threads import set_thread_pools
 from cod_core.errors import CodInputError
-from cod_core.mixed_precision import autocast_settings, load_scaler_state
 from cod_eval.atomic import atomic_write_text
 
 __all__ = ["TrainResult", "seed_everything", "train"]
@@ -145,10 +144,7 @@ class _Run:
         self.optimizer = build_optimizer(self.model, opt)
         self.scheduler = build_scheduler(self.optimizer, opt, total_steps=self.total_steps)
         self.ema = ModelEMA(self.model, decay=opt["ema_decay"]) if opt["ema"] else None
-        self.amp, self.amp_dtype = autocast_settings(context.device, enabled=bool(opt["amp"]))
-        self.scaler = torch.amp.GradScaler(  # float16's range needs the scaler, bfloat16's not
-            context.device.type, enabled=self.amp and self.amp_dtype == torch.float16
-        )
+        self.precision = MixedPrecisionStep(device=context.device, enabled=bool(opt["amp"]))
         forward = _LossForward(self.model)
         if context.distributed:
             # the fusion may leave parameters without gradient in a step; a bare detector does not
@@ -201,7 +197,7 @@ class _Run:
             "optimizer": self.optimizer.state_dict(),
             "scheduler": self.scheduler.state_dict(),
             "ema": None if self.ema is None else self.ema.state_dict(),
-            "scaler": self.scaler.state_dict(),
+            "scaler": self.precision.state_dict(),
             "rng": rng[0],  # rank 0's (a single process: its only one)
             "rng_ranks": rng,
             "epoch": self.epoch,
@@ -231,7 +227,7 @@ class _Run:
         self.scheduler.load_state_dict(state["scheduler"])
         if self.ema is not None and state.get("ema"):
             self.ema.load_state_dict(state["ema"])
-        load_scaler_state(self.scaler, state.get("scaler"))
+        self.precision.load_state_dict(state.get("scaler"))
         self.epoch, self.epoch_step, self.step = state["epoch"], state["epoch_step"], state["step"]
         self.best = state.get("best")
         restore_rng(rank_rng(state, rank=self.context.rank, world=self.context.world),
@@ -287,15 +283,10 @@ class _Run:
     def train_step(self, batch: Any) -> tuple[float, dict[str, float]]:
         batch = batch.to(self.context.device)
         batch.needs_detections = False  # a step reads the losses only (models may skip decoding)
-        autocast = (
-            torch.autocast(self.context.device.type, dtype=self.amp_dtype)
-            if self.amp
-            else nullcontext()
-        )
-        with autocast:
+        with self.precision.autocast():
             total, parts = self.forward(batch)
         self.optimizer.zero_grad(set_to_none=True)
-        self.scaler.scale(total).backward()
+        self.precision.backward(total)
         value, values = float(total.detach()), {k: float(v) for k, v in parts.items()}
         if any_rank(self.context, not math.isfinite(value)):  # before the step changes weights
             error = divergence_error(value, values, step=self.step + 1, epoch=self.epoch,
@@ -304,10 +295,9 @@ class _Run:
             raise error
         clip = self.config["optimization"]["grad_clip"]
         if clip > 0:
-            self.scaler.unscale_(self.optimizer)
+            self.precision.unscale_(self.optimizer)
             clip_gradients(self.model, clip)
-        self.scaler.step(self.optimizer)
-        self.scaler.update()
+        self.precision.step(self.optimizer)
         self.scheduler.step()
         if self.ema is not None:
             self.ema.update(self.model)
