@@ -123,11 +123,10 @@ class _Predictor:
         *,
         image_cache: ImageDetectionCache | None = None,
         image_key: tuple = (),
-        device: torch.device | None = None,
+        device: torch.device,
     ):
         self.methods, self.kind, self.image_model = methods, kind, image_model
-        # the models' device (moved by the caller); batches are moved here
-        self.device = device or torch.device("cpu")
+        self.device = device  # the models' (moved by the caller); batches are moved here
         self.model = model
         self.detector = model if kind == "lidar" else model.detector3d
         self.image_cache, self.image_key = image_cache, image_key

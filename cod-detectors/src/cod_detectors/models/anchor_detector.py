@@ -76,36 +76,20 @@ def anchor_detector_output(
     """Run ``head`` on BEV features ``(B, C, H, W)``: losses when ``targets`` are given (train
     and eval mode), detections when ``decode`` (empty ones otherwise); a sample with
     ``has_points[i]`` False gets none."""
-    preds = float32_tensors(head(bev))
+    preds = float32_tensors(head(bev))  # (B, N, classes), (B, N, 7), (B, N, bins)
+    device = bev.device
     with float32_region():  # losses and box decoding in float32 under autocast
-        return _head_output(head, preds, targets, has_points, device=bev.device,
-                            batch_size=len(bev), decode=decode)  # fmt: skip
-
-
-def _head_output(
-    head: AnchorHeadSingle,
-    preds: dict[str, torch.Tensor],
-    targets: Sequence[Any] | None,
-    has_points: Sequence[bool] | None,
-    *,
-    device: torch.device,
-    batch_size: int,
-    decode: bool,
-) -> Detector3DOutput:
-    """Losses and detections of float32 ``preds`` (``cls (B, N, classes)``, ``box (B, N, 7)``,
-    ``dir (B, N, bins)``), called inside the float32 region."""
-    losses: dict[str, torch.Tensor] = {}
-    if targets is not None:
-        losses = head.loss(
-            preds,
-            [torch.as_tensor(t.boxes3d).to(device) for t in targets],
-            [torch.as_tensor(t.labels).to(device) for t in targets],
-        )
-    if not decode:
-        return Detector3DOutput(
-            losses=losses, detections=[Detections3D.empty(device=device) for _ in range(batch_size)]
-        )
-    detections = head.predict(preds)
+        losses: dict[str, torch.Tensor] = {}
+        if targets is not None:
+            losses = head.loss(
+                preds,
+                [torch.as_tensor(t.boxes3d).to(device) for t in targets],
+                [torch.as_tensor(t.labels).to(device) for t in targets],
+            )
+        if not decode:
+            empty = [Detections3D.empty(device=device) for _ in range(len(bev))]
+            return Detector3DOutput(losses=losses, detections=empty)
+        detections = head.predict(preds)
     if has_points is not None:
         detections = [
             det if present else Detections3D.empty(device=device)

@@ -269,34 +269,23 @@ def center_detector_output(
     in the detector's range (``has_points[i]`` False) gets no detections. Under autocast the
     losses and the decoding run in float32 (:mod:`cod_core.mixed_precision`).
     """
-    preds = float32_tensors(head(features))
+    preds = float32_tensors(head(features))  # heatmap (B, classes, H, W), code (B, 8, H, W)
+    device = features.device
     with float32_region():
-        return _head_output(head, preds, features, targets, has_points, decode=decode)
-
-
-def _head_output(
-    head: CenterHead,
-    preds: dict[str, torch.Tensor],
-    features: torch.Tensor,
-    targets: Sequence[Annotations] | None,
-    has_points: Sequence[bool],
-    *,
-    decode: bool,
-) -> Detector3DOutput:
-    """Losses and detections of float32 ``preds`` (``heatmap (B, classes, H, W)``, ``code
-    (B, 8, H, W)``), called inside the float32 region."""
-    losses: dict[str, torch.Tensor] = {}
-    if targets is not None:
-        device = features.device
-        boxes = [torch.as_tensor(t.boxes3d, dtype=torch.float32, device=device) for t in targets]
-        labels = [torch.as_tensor(t.labels, dtype=torch.int64, device=device) for t in targets]
-        losses = head.loss(preds, head.targets(boxes, labels))
-    if not decode:
-        empty = [Detections3D.empty(device=features.device) for _ in range(len(features))]
-        return Detector3DOutput(losses=losses, detections=empty)
+        losses: dict[str, torch.Tensor] = {}
+        if targets is not None:
+            boxes = [
+                torch.as_tensor(t.boxes3d, dtype=torch.float32, device=device) for t in targets
+            ]
+            labels = [torch.as_tensor(t.labels, dtype=torch.int64, device=device) for t in targets]
+            losses = head.loss(preds, head.targets(boxes, labels))
+        if not decode:
+            empty = [Detections3D.empty(device=device) for _ in range(len(features))]
+            return Detector3DOutput(losses=losses, detections=empty)
+        decoded = head.decode(preds)
     detections = [
-        det if present else Detections3D.empty(device=features.device)
-        for det, present in zip(head.decode(preds), has_points)
+        det if present else Detections3D.empty(device=device)
+        for det, present in zip(decoded, has_points)
     ]
     return Detector3DOutput(losses=losses, detections=detections)
 
