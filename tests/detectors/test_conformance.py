@@ -2,8 +2,9 @@
 
 A third-party detector installed as a ``cod`` plugin is collected here too and gets these checks
 for free: its presets build, forward and backward on a toy batch, Detector3D output shapes in
-training and eval mode, an empty point cloud, determinism in eval, float32 losses and boxes
-under autocast (mixed-precision training).
+training and eval mode, an empty point cloud, a batch without any point that still runs every
+layer (distributed training), determinism in eval, float32 losses and boxes under autocast
+(mixed-precision training).
 """
 
 from __future__ import annotations
@@ -140,6 +141,56 @@ def test_empty_point_cloud(name: str) -> None:
             output = model(batch)
         _check_detections(output, 2, len(CLASS_NAMES))
         assert len(output.detections[1]) == 0
+
+
+@pytest.mark.parametrize("name", DETECTOR_NAMES)
+def test_a_batch_without_points_runs_every_layer(name: str) -> None:
+    """A rank of a distributed run whose whole batch has no point in range must still run
+    every BatchNorm (SyncBatchNorm gathers statistics and reduces gradients across the ranks,
+    in forward and backward) and give every parameter a gradient, zero or not; a plain
+    BatchNorm must not count an empty input (precise BN averages over counted batches). See
+    ``cod_detectors.ops.batch_norm``. Before, the built-in detectors skipped their norms and
+    scatters on an empty batch."""
+    frames = toy_frames(2, seed=5, class_names=CLASS_NAMES)
+    for frame in frames:
+        frame.points = frame.points[:0]
+    batch = collate(frames, image_size=None)
+    torch.manual_seed(0)
+    model = _spec(name).create("tiny", CLASS_NAMES).train()
+    params = {n: p for n, p in model.named_parameters() if p.requires_grad}
+    if not params:  # a non-learned detector has nothing to train
+        return
+    norms = {n: m for n, m in model.named_modules()
+             if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)}  # fmt: skip
+    stats = {n: (m.running_mean.clone(), m.running_var.clone(), int(m.num_batches_tracked))
+             for n, m in norms.items() if m.track_running_stats}  # fmt: skip
+    called, reached, empty = set(), set(), set()
+
+    def record(module_name):
+        def hook(module, inputs, output):
+            called.add(module_name)
+            if inputs[0].numel() == 0:
+                empty.add(module_name)
+            if output.requires_grad:
+                output.register_hook(lambda grad: reached.add(module_name))
+
+        return hook
+
+    for n, m in norms.items():
+        m.register_forward_hook(record(n))
+    output = model(batch)
+    assert output.losses, "a learned detector must return losses when the batch has targets"
+    sum(output.losses.values()).backward()
+    assert sorted(set(norms) - called) == [], "BatchNorm layers not run on an empty batch"
+    assert sorted(set(norms) - reached) == [], "BatchNorm outputs the loss does not reach"
+    assert sorted(n for n, p in params.items() if p.grad is None) == []
+    assert all(torch.isfinite(p.grad).all() for p in params.values())
+    if name in BUILTIN:  # their point/pillar/site encoders normalize (0, C) rows here
+        assert empty
+    for n in empty & set(stats):
+        m, (mean, var, count) = norms[n], stats[n]
+        assert torch.equal(m.running_mean, mean) and torch.equal(m.running_var, var), n
+        assert int(m.num_batches_tracked) == count, n
 
 
 #: bfloat16, which the engine picks on a GPU that has it; float16 (older GPUs) in the slow suite

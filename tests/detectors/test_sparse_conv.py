@@ -214,6 +214,27 @@ def test_spconv_backend_wrapper_matches_torch_backend() -> None:
         cs.SubMConv3d(4, 4, 3, indice_key="s1", backend="torch")(y_spconv)
 
 
+def test_a_tensor_without_sites_runs_on_torch_under_the_spconv_backend() -> None:
+    """spconv's regular conv refuses an empty tensor (a batch without points), so such a
+    forward runs on our backend, which gives the empty output."""
+    empty = cs.SparseConvTensor(torch.zeros(0, 4), torch.zeros(0, 4, dtype=torch.int32),
+                                [6, 8, 8], 2)  # fmt: skip
+    assert cs.resolve_backend("spconv", empty.features) == "torch"
+    assert cs.resolve_backend("auto", empty.features) == "torch"
+    with pytest.raises(ValueError, match="empty"):  # what spconv itself does with it
+        theirs = spconv.SparseConv3d(4, 8, 3, stride=2, padding=1)
+        theirs(spconv.SparseConvTensor(empty.features, empty.indices, [6, 8, 8], 2))
+    net = cs.SparseSequential(
+        cs.SubMConv3d(4, 8, 3, indice_key="s1", backend="spconv"),
+        cs.SparseConv3d(8, 8, 3, stride=2, padding=1, indice_key="d1", backend="spconv"),
+        nn.BatchNorm1d(8),
+        cs.SparseInverseConv3d(8, 4, 3, indice_key="d1", backend="spconv"),
+    )
+    out = net(empty)
+    assert out.features.shape == (0, 4) and out.indices.shape == (0, 4)
+    assert out.dense().shape == (2, 4, 6, 8, 8) and not out.dense().any()
+
+
 def test_auto_backend_is_torch_on_cpu() -> None:
     features = torch.zeros(3, 2)
     assert cs.resolve_backend("auto", features) == "torch"

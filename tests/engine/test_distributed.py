@@ -1,5 +1,6 @@
 """Distributed training on the CPU (gloo): two processes on B frames each take the same step as
-one process on 2B frames, and only rank 0 writes."""
+one process on 2B frames, only rank 0 writes, a resumed run reaches the uninterrupted weights,
+and a rank whose batch has no point neither hangs nor stops the others."""
 
 from __future__ import annotations
 
@@ -151,3 +152,61 @@ def test_a_resumed_two_process_run_reaches_the_uninterrupted_weights(synthetic_r
     assert a["step"] == b["step"] == 4
     for name, value in a["model"].items():
         torch.testing.assert_close(b["model"][name], value, rtol=0, atol=0, msg=name)
+
+
+_EMPTY_RANK_RUN = """
+import datetime, sys
+import torch.distributed as dist
+sys.path.insert(0, {tests!r})
+import empty_rank_detector
+from cod_core.plugins import registry
+registry().register(empty_rank_detector, name="engine-empty-rank-plugin")
+from cod_core.engine import load_run_config, train
+# a short collective timeout: a rank left waiting fails the test in a minute, not in 30
+dist.init_process_group("gloo", timeout=datetime.timedelta(seconds=60))
+config = load_run_config("tiny", overrides=sys.argv[2:])
+train(config, out_dir=sys.argv[1], progress=False)
+"""
+
+
+@pytest.mark.parametrize(
+    "name",
+    ["pointpillars", "skipping", pytest.param("second", marks=pytest.mark.slow),
+     pytest.param("pillarnet", marks=pytest.mark.slow),
+     pytest.param("centerpoint", marks=pytest.mark.slow)],
+)  # fmt: skip
+def test_a_rank_whose_batches_have_no_points_trains_beside_the_others(
+    name: str, synthetic_root, tmp_path
+):
+    """Rank 1's training batches have no point (``empty_rank_detector``): its sparse convs,
+    pillar encoders and BatchNorms see empty inputs. Before, the built-in detectors skipped
+    their BatchNorms and scatters then, rank 1 gave some parameters no gradient, and DDP
+    (without unused-parameter search for a bare detector) paired rank 0's gradient reduction
+    with rank 1's next collective: gloo aborted, NCCL would hang. Now every layer runs on an
+    empty batch (SyncBatchNorm needs that too), and the engine searches for unused parameters
+    for every model kind, so a plugin that skips a layer (``skipping``) trains as well."""
+    overrides = ["model.kind=lidar", f"model.detector=empty-rank-{name}",
+                 f"data.root='{synthetic_root}'", "data.options.frames=10",
+                 "optimization.batch_size=1", "optimization.max_steps=2",
+                 "runtime.num_workers=0", "runtime.log_every=1", "eval.every_epochs=0",
+                 "eval.precise_bn_frames=0"]  # fmt: skip
+    out_dirs = [tmp_path / "rank0", tmp_path / "rank1"]
+    script = textwrap.dedent(_EMPTY_RANK_RUN).format(tests=str(Path(__file__).parent))
+    port = _free_port()
+    processes = []
+    for rank, out in enumerate(out_dirs):
+        env = {**os.environ, "OMP_NUM_THREADS": "1", "WORLD_SIZE": "2", "RANK": str(rank),
+               "LOCAL_RANK": str(rank), "MASTER_ADDR": "127.0.0.1", "MASTER_PORT": str(port)}  # fmt: skip
+        processes.append(subprocess.Popen([sys.executable, "-c", script, str(out), *overrides],
+                                          env=env, text=True, stderr=subprocess.PIPE))  # fmt: skip
+    try:
+        errors = [process.communicate(timeout=TIMEOUT)[1] for process in processes]
+    finally:
+        for process in processes:
+            process.kill()
+    failed = [f"rank {r}: {e[-2000:]}" for r, (p, e) in enumerate(zip(processes, errors))
+              if p.returncode != 0]  # fmt: skip
+    assert not failed, "\n".join(failed)
+    state = read_checkpoint(out_dirs[0] / "checkpoints" / "last.pt")
+    assert state["step"] == 2
+    assert all(torch.isfinite(v).all() for v in state["model"].values() if v.is_floating_point())

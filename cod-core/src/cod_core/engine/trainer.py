@@ -147,9 +147,9 @@ class _Run:
         self.precision = MixedPrecisionStep(device=context.device, enabled=bool(opt["amp"]))
         forward = _LossForward(self.model)
         if context.distributed:
-            # the fusion may leave parameters without gradient in a step; a bare detector does not
-            unused = self.kind != "lidar"
-            forward = nn.parallel.DistributedDataParallel(forward, find_unused_parameters=unused)
+            # a step may leave parameters without gradient on one rank (the fusion's branches; a
+            # plugin detector that skips a layer on a batch without points), and DDP must know
+            forward = nn.parallel.DistributedDataParallel(forward, find_unused_parameters=True)
         self.forward = forward
         self.epoch, self.epoch_step, self.step = 0, 0, 0
         self.best: dict[str, Any] | None = None

@@ -28,6 +28,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from cod_detectors.ops.batch_norm import batch_norm_rows
 from cod_detectors.ops.voxelize import (
     batch_dynamic_voxelize,
     grid_size,
@@ -50,10 +51,7 @@ class PFNLayer(nn.Module):
 
     def forward(self, x: torch.Tensor, inverse: torch.Tensor, num_pillars: int) -> torch.Tensor:
         """``(N, C_in)`` point features, ``(N,)`` pillar of each point → ``(P, C)`` or ``(N, C)``."""
-        x = self.linear(x)
-        if x.shape[0] > 0:
-            x = self.norm(x)
-        x = self.relu(x)
+        x = self.relu(batch_norm_rows(self.norm, self.linear(x)))  # N = 0 too: ops/batch_norm.py
         pooled = scatter_max(x, inverse, num_pillars)
         if self.last:
             return pooled

@@ -30,8 +30,9 @@ class PointPillarsScatter(nn.Module):
                 f"PointPillarsScatter: expected {self.num_bev_features} channels, got {c}"
             )
         canvas = pillar_features.new_zeros((batch_size, self.ny * self.nx, c))
-        if pillar_features.shape[0] > 0:
-            coords = coords.long()
-            flat = coords[:, 2] * self.nx + coords[:, 3]
-            canvas = canvas.index_put((coords[:, 0], flat), pillar_features)
+        # also with no pillar: the canvas stays in the pillar encoder's autograd graph (a rank
+        # of a distributed run must give every parameter a gradient, see ops/batch_norm.py)
+        coords = coords.long()
+        flat = coords[:, 2] * self.nx + coords[:, 3]
+        canvas = canvas.index_put((coords[:, 0], flat), pillar_features)
         return canvas.permute(0, 2, 1).reshape(batch_size, c, self.ny, self.nx)

@@ -16,6 +16,7 @@ from functools import partial
 
 from torch import nn
 
+from cod_detectors.ops.batch_norm import batch_norm_rows
 from cod_detectors.ops.sparse import (
     SparseConv2d,
     SparseConv3d,
@@ -38,9 +39,7 @@ SparseBatchNorm = partial(nn.BatchNorm1d, eps=1e-3, momentum=0.01)
 
 
 def _norm_features(norm: nn.Module, x: SparseConvTensor) -> SparseConvTensor:
-    if x.features.shape[0] == 0:
-        return x
-    return x.replace_feature(norm(x.features))
+    return x.replace_feature(batch_norm_rows(norm, x.features))  # no sites too: ops/batch_norm.py
 
 
 def sparse_conv_block(

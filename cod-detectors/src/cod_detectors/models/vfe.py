@@ -13,6 +13,8 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from cod_detectors.ops.batch_norm import batch_norm_rows
+
 __all__ = ["MeanVFE", "PFNLayer", "PillarVFE"]
 
 
@@ -54,8 +56,9 @@ class PFNLayer(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         v, p, _ = x.shape
         y = self.linear(x)
-        if self.norm is not None and v > 0:
-            y = self.norm(y.reshape(v * p, -1)).reshape(v, p, -1)
+        if self.norm is not None:  # also with no pillar: see ops/batch_norm.py
+            width = y.shape[2]
+            y = batch_norm_rows(self.norm, y.reshape(v * p, width)).reshape(v, p, width)
         y = torch.relu(y)
         pooled = y.max(dim=1, keepdim=True).values if p > 0 else y.new_zeros((v, 1, y.shape[2]))
         if self.last_layer:

@@ -7,6 +7,11 @@
 - ``"auto"`` (default): spconv when it is importable, was built with CUDA, and the features are
   on CUDA; torch otherwise (always on CPU: spconv's CPU build has no backward).
 
+A tensor without sites (a batch whose point clouds have no point in range) runs on torch
+whatever the choice: spconv 2.3's regular conv refuses it (``tensor must not empty``), ours
+gives the empty output. Every later layer of that forward has no sites either, so one
+forward never mixes the backends' kernel maps.
+
 Set globally with :func:`set_backend`, or per module with the ``backend=`` argument.
 """
 
@@ -73,6 +78,8 @@ def spconv_has_cuda() -> bool:
 def resolve_backend(name: str | None, features: torch.Tensor) -> str:
     """The backend that runs now: ``"torch"`` or ``"spconv"``."""
     chosen = check_backend(name) if name is not None else get_backend()
+    if features.shape[0] == 0:  # see the module docstring
+        return "torch"
     if chosen == "auto":
         return "spconv" if features.is_cuda and spconv_has_cuda() else "torch"
     if chosen == "spconv" and not spconv_available():

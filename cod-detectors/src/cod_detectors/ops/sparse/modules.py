@@ -27,6 +27,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from cod_detectors.ops.batch_norm import batch_norm_rows
 from cod_detectors.ops.sparse.backend import SparseBackendError, check_backend, resolve_backend
 from cod_detectors.ops.sparse.functional import conv_features
 from cod_detectors.ops.sparse.kernel_map import KernelMap, build_regular_map, build_subm_map
@@ -296,8 +297,8 @@ class SparseSequential(SparseModule, nn.Sequential):
     """``nn.Sequential`` over a :class:`SparseConvTensor`.
 
     Sparse modules (ours, or spconv's) receive the tensor; any other module receives the
-    ``(N, C)`` features (skipped when there are no sites, as spconv does, so that BatchNorm1d
-    does not fail on an empty cloud).
+    ``(N, C)`` features, also when there are no sites (spconv's ``SparseSequential`` skips
+    them then; we do not, see :mod:`cod_detectors.ops.batch_norm`).
     """
 
     def forward(self, x: SparseConvTensor) -> SparseConvTensor:  # type: ignore[override]
@@ -305,8 +306,9 @@ class SparseSequential(SparseModule, nn.Sequential):
             if isinstance(module, SparseModule) or _is_spconv_module(module):
                 x = module(x)
             elif isinstance(x, SparseConvTensor):
-                if x.features.shape[0] != 0:
-                    x = x.replace_feature(module(x.features))
+                norm = isinstance(module, nn.modules.batchnorm._BatchNorm)
+                rows = batch_norm_rows(module, x.features) if norm else module(x.features)
+                x = x.replace_feature(rows)
             else:
                 x = module(x)
         return x

@@ -108,9 +108,8 @@ class SparseConvTensor:
         """Dense map ``(B, C, *spatial_shape)`` (or ``(B, *spatial_shape, C)``), zeros elsewhere."""
         channels = self.features.shape[1]
         out = self.features.new_zeros((self.batch_size, *self.spatial_shape, channels))
-        if self.features.shape[0] > 0:
-            idx = self.indices.long()
-            out = out.index_put((*idx.unbind(1),), self.features)
+        # also with no sites: the map stays in the features' autograd graph
+        out = out.index_put((*self.indices.long().unbind(1),), self.features)
         if channels_first:
             perm = (0, self.ndim + 1, *range(1, self.ndim + 1))
             out = out.permute(*perm).contiguous()
