@@ -1,7 +1,9 @@
-"""``batch_norm_rows``: BatchNorm over feature rows that may be none (a batch without points)."""
+"""``batch_norm_rows``: BatchNorm over feature rows that may be none (a batch without points) or
+one (all points in one voxel)."""
 
 from __future__ import annotations
 
+import pytest
 import torch
 from torch import nn
 
@@ -42,8 +44,31 @@ def test_an_empty_batch_stays_in_the_graph_with_zero_gradients() -> None:
     assert torch.equal(norm.bias.grad, torch.zeros(3))
 
 
+def test_one_row_is_normalized_with_the_running_statistics_and_not_counted() -> None:
+    """torch refuses one row in training mode (no batch variance); ``batch_norm_rows``
+    normalizes it as eval mode does, keeps the statistics and the count, and trains the affine
+    parameters and what is below."""
+    norm = nn.BatchNorm1d(3, momentum=None)
+    norm(_rows(7, 3))
+    with torch.no_grad():
+        norm.weight.uniform_(0.5, 1.5)
+        norm.bias.uniform_(-0.5, 0.5)
+    with pytest.raises(ValueError, match="more than 1 value"):
+        nn.BatchNorm1d(3)(_rows(1, 4))
+    mean, var = norm.running_mean.clone(), norm.running_var.clone()
+    row = _rows(1, 4).requires_grad_(True)
+    out = batch_norm_rows(norm, row)
+    assert norm.training and int(norm.num_batches_tracked) == 1
+    assert torch.equal(norm.running_mean, mean) and torch.equal(norm.running_var, var)
+    expected = (row - mean) / torch.sqrt(var + norm.eps) * norm.weight + norm.bias
+    torch.testing.assert_close(out, expected)
+    out.sum().backward()
+    assert row.grad is not None and norm.weight.grad is not None and norm.bias.grad is not None
+    assert row.grad.abs().sum() > 0
+
+
 def test_non_empty_rows_eval_mode_and_sync_batch_norm_are_plain_calls() -> None:
-    rows = _rows(5, 2)
+    rows = _rows(2, 2)
     a, b = nn.BatchNorm1d(3), nn.BatchNorm1d(3)
     torch.testing.assert_close(batch_norm_rows(a, rows), b(rows), rtol=0, atol=0)
     assert int(a.num_batches_tracked) == int(b.num_batches_tracked) == 1

@@ -143,17 +143,19 @@ def test_empty_point_cloud(name: str) -> None:
         assert len(output.detections[1]) == 0
 
 
+@pytest.mark.parametrize("points", [0, 1])
 @pytest.mark.parametrize("name", DETECTOR_NAMES)
-def test_a_batch_without_points_runs_every_layer(name: str) -> None:
+def test_a_batch_with_no_or_one_point_runs_every_layer(name: str, points: int) -> None:
     """A rank of a distributed run whose whole batch has no point in range must still run
     every BatchNorm (SyncBatchNorm gathers statistics and reduces gradients across the ranks,
     in forward and backward) and give every parameter a gradient, zero or not; a plain
-    BatchNorm must not count an empty input (precise BN averages over counted batches). See
-    ``cod_detectors.ops.batch_norm``. Before, the built-in detectors skipped their norms and
-    scatters on an empty batch."""
+    BatchNorm must not count an input of no row or one (precise BN averages over counted
+    batches; one row has no batch variance). See ``cod_detectors.ops.batch_norm``. Before, the
+    built-in detectors skipped their norms and scatters on an empty batch, and the sparse
+    ones failed on a single point ("Expected more than 1 value per channel")."""
     frames = toy_frames(2, seed=5, class_names=CLASS_NAMES)
-    for frame in frames:
-        frame.points = frame.points[:0]
+    frames[0].points = frames[0].points[:points]
+    frames[1].points = frames[1].points[:0]
     batch = collate(frames, image_size=None)
     torch.manual_seed(0)
     model = _spec(name).create("tiny", CLASS_NAMES).train()
@@ -164,13 +166,13 @@ def test_a_batch_without_points_runs_every_layer(name: str) -> None:
              if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)}  # fmt: skip
     stats = {n: (m.running_mean.clone(), m.running_var.clone(), int(m.num_batches_tracked))
              for n, m in norms.items() if m.track_running_stats}  # fmt: skip
-    called, reached, empty = set(), set(), set()
+    called, reached, few = set(), set(), set()
 
     def record(module_name):
         def hook(module, inputs, output):
             called.add(module_name)
-            if inputs[0].numel() == 0:
-                empty.add(module_name)
+            if inputs[0].numel() < 2 * inputs[0].shape[1]:  # no row or one
+                few.add(module_name)
             if output.requires_grad:
                 output.register_hook(lambda grad: reached.add(module_name))
 
@@ -185,9 +187,9 @@ def test_a_batch_without_points_runs_every_layer(name: str) -> None:
     assert sorted(set(norms) - reached) == [], "BatchNorm outputs the loss does not reach"
     assert sorted(n for n, p in params.items() if p.grad is None) == []
     assert all(torch.isfinite(p.grad).all() for p in params.values())
-    if name in BUILTIN:  # their point/pillar/site encoders normalize (0, C) rows here
-        assert empty
-    for n in empty & set(stats):
+    if name in BUILTIN and points == 0:  # their point/pillar/site encoders get (0, C) rows
+        assert few
+    for n in few & set(stats):
         m, (mean, var, count) = norms[n], stats[n]
         assert torch.equal(m.running_mean, mean) and torch.equal(m.running_var, var), n
         assert int(m.num_batches_tracked) == count, n
