@@ -8,14 +8,18 @@ the trained network never produced; this pass replaces them with the trained net
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
+from copy import deepcopy
+from typing import Any
 
 import torch
 from torch import nn
 
+from cod_core.engine.data import FrameOrder, batches, frame_loader
+from cod_core.engine.models import input_size
 from cod_core.structures import Batch
 
-__all__ = ["recalibrate_batchnorm"]
+__all__ = ["recalibrate_batchnorm", "with_precise_batchnorm"]
 
 
 @torch.no_grad()
@@ -42,3 +46,27 @@ def recalibrate_batchnorm(
             m.momentum = momentum
         model.eval()
     return count
+
+
+def with_precise_batchnorm(
+    model: nn.Module,
+    frames: Sequence[Any],
+    *,
+    count: int,
+    batch_size: int,
+    num_workers: int,
+    device: torch.device | str = "cpu",
+) -> nn.Module:
+    """A copy of ``model`` whose BatchNorm statistics are re-estimated on the first ``count``
+    of ``frames`` in order (the same frames on every rank of a distributed run); ``model``
+    itself when ``count`` ≤ 0 or it has no BatchNorm."""
+    count = min(int(count), len(frames))
+    if count <= 0 or not any(
+        isinstance(m, nn.modules.batchnorm._BatchNorm) for m in model.modules()
+    ):
+        return model
+    copy = deepcopy(model)
+    loader = frame_loader(frames, batch_size=batch_size, input_size=input_size(model),
+                          order=FrameOrder(count, shuffle=False, seed=0), num_workers=num_workers)  # fmt: skip
+    recalibrate_batchnorm(copy, batches(loader), device=device)
+    return copy

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +17,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-__all__ = ["RunLog", "progress_bar"]
+__all__ = ["FrameRate", "RunLog", "progress_bar"]
 
 
 def progress_bar(enabled: bool) -> Progress:
@@ -60,3 +61,18 @@ class RunLog:
             return
         with self.path.open("a", encoding="utf-8") as handle:
             handle.write(json.dumps(_clean(record), sort_keys=False) + "\n")
+
+
+class FrameRate:
+    """Training throughput: frames per second over the steps since the last :meth:`read`
+    (``frames_per_step``: the global batch, every rank's frames)."""
+
+    def __init__(self, *, step: int, frames_per_step: int) -> None:
+        self.frames_per_step = frames_per_step
+        self._time, self._step = time.perf_counter(), step
+
+    def read(self, step: int) -> float:
+        now = time.perf_counter()
+        rate = (step - self._step) * self.frames_per_step / max(now - self._time, 1e-9)
+        self._time, self._step = now, step
+        return rate

@@ -7,15 +7,14 @@ end and on Ctrl-C / SIGTERM), ``checkpoints/best.pt`` (best ``eval.metric`` so f
 the step of an evaluation also holds the evaluated weights (``inference``: the EMA when on,
 with precise BatchNorm statistics when ``eval.precise_bn_frames`` > 0), which
 :func:`~cod_core.engine.checkpoint.load_checkpoint` prefers, so predictions reproduce the
-logged metrics. ``resume=True`` continues
-from ``checkpoints/last.pt`` and reaches the weights of an uninterrupted run.
+logged metrics. ``resume=True`` continues from ``checkpoints/last.pt`` and reaches the weights
+of an uninterrupted run.
 """
 
 from __future__ import annotations
 
 import math
 import random
-import time
 from collections.abc import Mapping
 from copy import deepcopy as copy_module
 from dataclasses import dataclass, field
@@ -27,7 +26,7 @@ import torch
 from rich.console import Console
 from torch import nn
 
-from cod_core.engine.batchnorm import recalibrate_batchnorm
+from cod_core.engine.batchnorm import with_precise_batchnorm
 from cod_core.engine.checkpoint import (
     CheckpointError,
     capture_rng,
@@ -58,7 +57,7 @@ from cod_core.engine.evaluation import (
 from cod_core.engine.mixed_precision_step import MixedPrecisionStep
 from cod_core.engine.models import build_model, input_size, model_identity
 from cod_core.engine.optim import build_optimizer, build_scheduler, clip_gradients
-from cod_core.engine.progress import RunLog, progress_bar
+from cod_core.engine.progress import FrameRate, RunLog, progress_bar
 from cod_core.engine.signals import StopRequest
 from cod_core.engine.threads import set_thread_pools
 from cod_core.errors import CodInputError
@@ -239,7 +238,10 @@ class _Run:
             self._val_frames = self._dataset(self.config["data"]["val_split"], train=False)
         model = self.ema.module if self.ema is not None else self.model
         with torch.random.fork_rng(devices=[]):
-            model = self.precise_bn(model)
+            model = with_precise_batchnorm(model, self.train_frames, batch_size=self.batch_size,
+                                           count=self.config["eval"]["precise_bn_frames"],
+                                           num_workers=self.config["runtime"]["num_workers"],
+                                           device=self.context.device)  # fmt: skip
             metrics = evaluate_model(
                 model,
                 self._val_frames,
@@ -263,21 +265,6 @@ class _Run:
             self.best = {"metric": self.metric, "value": value, "step": self.step}
             if self.context.is_main:
                 write_checkpoint(self.checkpoints / "best.pt", self.state(rng))
-
-    def precise_bn(self, model: nn.Module) -> nn.Module:
-        """A copy of ``model`` with BatchNorm statistics of the first ``eval.precise_bn_frames``
-        training frames (the same frames on every rank); ``model`` itself when off."""
-        n = min(int(self.config["eval"]["precise_bn_frames"]), len(self.train_frames))
-        if n <= 0 or not any(
-            isinstance(m, nn.modules.batchnorm._BatchNorm) for m in model.modules()
-        ):
-            return model
-        copy = copy_module(model)
-        loader = frame_loader(self.train_frames, batch_size=self.batch_size,
-                              input_size=input_size(model), order=FrameOrder(n, shuffle=False, seed=0),
-                              num_workers=self.config["runtime"]["num_workers"])  # fmt: skip
-        recalibrate_batchnorm(copy, batches(loader), device=self.context.device)
-        return copy
 
     # ------------------------------------------------------------------ one step
     def train_step(self, batch: Any) -> tuple[float, dict[str, float]]:
@@ -352,7 +339,6 @@ def train(
     stop = StopRequest()
     interrupted = False
     log_every = runtime["log_every"]
-    frames_per_step = run.batch_size * context.world
     with stop.installed(), progress_bar(progress and context.is_main) as bar:
         task = bar.add_task("train", total=run.total_steps, completed=run.step, info="")
         while run.epoch < run.epochs and run.step < run.total_steps and not interrupted:
@@ -369,16 +355,14 @@ def train(
                 seed=int(config["seed"]) + run.epoch,
             )
             run.model.train()
-            tick, ticked = time.perf_counter(), run.step
+            rate = FrameRate(step=run.step, frames_per_step=run.batch_size * context.world)
             for batch in stop.guard(batches(loader)):
                 loss, parts = run.train_step(batch)
                 if run.step % log_every == 0 or run.step == run.total_steps:
                     mean = mean_over_ranks(context, {**parts, "__total__": loss})
                     loss = mean.pop("__total__")
                     parts = {k: mean[k] for k in parts}
-                    now = time.perf_counter()
-                    fps = (run.step - ticked) * frames_per_step / max(now - tick, 1e-9)
-                    tick, ticked = now, run.step
+                    fps = rate.read(run.step)
                     lr = run.optimizer.param_groups[0]["lr"]
                     run.log.write({"type": "train", "epoch": run.epoch, "step": run.step,
                                    "loss": loss, "losses": parts, "lr": lr,
