@@ -160,8 +160,8 @@ def test_a_batch_with_no_or_one_point_runs_every_layer(name: str, points: int) -
     torch.manual_seed(0)
     model = _spec(name).create("tiny", CLASS_NAMES).train()
     params = {n: p for n, p in model.named_parameters() if p.requires_grad}
-    if not params:  # a non-learned detector has nothing to train
-        return
+    if not params:
+        pytest.skip("a non-learned detector has nothing to train")
     norms = {n: m for n, m in model.named_modules()
              if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)}  # fmt: skip
     stats = {n: (m.running_mean.clone(), m.running_var.clone(), int(m.num_batches_tracked))
@@ -187,7 +187,9 @@ def test_a_batch_with_no_or_one_point_runs_every_layer(name: str, points: int) -
     assert sorted(set(norms) - reached) == [], "BatchNorm outputs the loss does not reach"
     assert sorted(n for n, p in params.items() if p.grad is None) == []
     assert all(torch.isfinite(p.grad).all() for p in params.values())
-    if name in BUILTIN and points == 0:  # their point/pillar/site encoders get (0, C) rows
+    if name in BUILTIN - {"pointpillars"}:  # their sparse layers get (0, C) or (1, C) rows
+        assert few  # (a PointPillars pillar has 32 point rows, padded: 0 pillars, 0 rows)
+    if name == "pointpillars" and points == 0:
         assert few
     for n in few & set(stats):
         m, (mean, var, count) = norms[n], stats[n]

@@ -7,6 +7,7 @@ import tomllib
 
 import numpy as np
 import pytest
+import torch
 
 from cod_core.engine.config import ConfigError, dump_toml, load_run_config
 from cod_core.engine.noise import parse_calibration_noise
@@ -114,3 +115,20 @@ def test_thread_pools_limit_numpy_blas():
     infos = [i for i in threadpoolctl.threadpool_info() if i["user_api"] == "blas"]
     assert infos, "numpy's BLAS not found by threadpoolctl"
     assert all(i["num_threads"] == 1 for i in infos)
+
+
+def test_the_unused_parameter_search_setting(run_config) -> None:
+    """``runtime.find_unused_parameters``: auto is off for a built-in 3D detector alone (its
+    parameters all get gradients, see the detectors' conformance test) and on for the fusion
+    and plugins; a wrong word fails before any data work."""
+    from cod_core.engine.distributed import unused_parameter_search
+    from cod_core.engine.models import build_model
+
+    lidar, fusion = build_model(run_config(kind="lidar")), build_model(run_config(kind="cod"))
+    assert unused_parameter_search("auto", lidar) is False
+    assert unused_parameter_search("auto", fusion) is True
+    assert unused_parameter_search("auto", torch.nn.Linear(2, 2)) is True  # not ours: a plugin
+    assert unused_parameter_search("on", lidar) is True
+    assert unused_parameter_search("off", fusion) is False
+    with pytest.raises(ConfigError, match="auto, on or off"):
+        unused_parameter_search("true", lidar)

@@ -183,9 +183,13 @@ def test_a_rank_whose_batches_have_no_points_trains_beside_the_others(
     their BatchNorms and scatters then, rank 1 gave some parameters no gradient, and DDP
     (without unused-parameter search for a bare detector) paired rank 0's gradient reduction
     with rank 1's next collective: gloo aborted, NCCL would hang. Now every layer runs on an
-    empty batch (SyncBatchNorm needs that too), and the engine searches for unused parameters
-    for every model kind, so a plugin that skips a layer (``skipping``) trains as well."""
+    empty batch (SyncBatchNorm needs that too): the built-ins train here without DDP's search
+    for unused parameters. That search is on for a plugin detector by default
+    (``runtime.find_unused_parameters = "auto"``), so one that skips a layer on such a batch
+    (``skipping``) trains as well."""
+    search = "auto" if name == "skipping" else "off"  # the built-ins must not need the search
     overrides = ["model.kind=lidar", f"model.detector=empty-rank-{name}",
+                 f"runtime.find_unused_parameters={search}",
                  f"data.root='{synthetic_root}'", "data.options.frames=10",
                  "optimization.batch_size=1", "optimization.max_steps=2",
                  "runtime.num_workers=0", "runtime.log_every=1", "eval.every_epochs=0",

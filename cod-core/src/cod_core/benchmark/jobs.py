@@ -71,7 +71,7 @@ def _train_distributed(*, config: dict[str, Any], out_dir: Path, resume: bool, d
 
     config_file = atomic_write_text(out_dir / "run_config.toml", dump_toml(config))
     command = [
-        sys.executable, "-m", "torch.distributed.run", "--standalone",
+        sys.executable, "-m", "cod_core.engine.launch", "--standalone",
         f"--nproc-per-node={devices}", "-m", "cod_core.engine.train", "--config", str(config_file),
         "--out", str(out_dir), "--no-progress", *(["--resume"] if resume else []),
     ]  # fmt: skip

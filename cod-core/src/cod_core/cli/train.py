@@ -62,7 +62,7 @@ def _overrides(**options: object) -> list[str]:
 
 def _launch_distributed(devices: int, argv: list[str]) -> int:
     """Run this command again under torchrun with ``devices`` processes."""
-    command = [sys.executable, "-m", "torch.distributed.run", "--standalone",
+    command = [sys.executable, "-m", "cod_core.engine.launch", "--standalone",
                f"--nproc-per-node={devices}", "-m", "cod_core.engine.train", *argv,
                "--set", f"runtime.devices={devices}"]  # fmt: skip
     return subprocess.call(command)

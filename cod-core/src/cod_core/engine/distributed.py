@@ -12,7 +12,14 @@ import torch.distributed as dist
 
 from cod_core.errors import CodInputError
 
-__all__ = ["DistContext", "any_rank", "gather_to_rank0", "mean_over_ranks", "setup_distributed"]
+__all__ = [
+    "DistContext",
+    "any_rank",
+    "gather_to_rank0",
+    "mean_over_ranks",
+    "setup_distributed",
+    "unused_parameter_search",
+]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -71,6 +78,7 @@ def setup_distributed(device: str = "auto") -> DistContext:
     if world > 1 and not dist.is_initialized():
         backend = "nccl" if torch_device.type == "cuda" else "gloo"
         dist.init_process_group(backend=backend)
+
     return DistContext(rank=rank, world=world, local_rank=local_rank, device=torch_device)
 
 
@@ -103,3 +111,21 @@ def any_rank(context: DistContext, flag: bool) -> bool:
     value = torch.tensor([1.0 if flag else 0.0], device=context.device)
     dist.all_reduce(value)
     return bool(value.item() > 0)
+
+
+def unused_parameter_search(setting: str, model: torch.nn.Module) -> bool:
+    """DDP's ``find_unused_parameters`` for ``runtime.find_unused_parameters``: ``"on"``,
+    ``"off"``, or ``"auto"``: off for a built-in 3D detector trained alone (``cod_detectors``;
+    every parameter gets a gradient in every step, a batch without points included, which
+    their conformance test checks), on for everything else (the fusion leaves some parameters
+    without gradient in a step; a plugin detector may skip a layer on a batch without points,
+    and without the search the ranks would pair unlike collectives)."""
+    if setting not in ("auto", "on", "off"):
+        from cod_core.engine.config import ConfigError
+
+        raise ConfigError(
+            f"runtime.find_unused_parameters must be auto, on or off, got {setting!r}"
+        )
+    if setting != "auto":
+        return setting == "on"
+    return not type(model).__module__.startswith("cod_detectors.")

@@ -45,6 +45,7 @@ from cod_core.engine.distributed import (
     gather_to_rank0,
     mean_over_ranks,
     setup_distributed,
+    unused_parameter_search,
 )
 from cod_core.engine.divergence import divergence_error
 from cod_core.engine.ema import ModelEMA
@@ -118,6 +119,7 @@ class _Run:
         check_metric_name(self.metric, kind=self.kind, class_names=self.class_names)
         seed_everything(int(config["seed"]))
         model = build_model(config)  # first: a bad model config fails before any data work
+        search = unused_parameter_search(runtime["find_unused_parameters"], model)  # checked too
         self.init_reports = [] if resume else self._load_init_weights(model)
         self.train_frames = self._dataset(config["data"]["train_split"], train=True)
         if runtime["sync_bn"] and context.distributed:
@@ -146,9 +148,7 @@ class _Run:
         self.precision = MixedPrecisionStep(device=context.device, enabled=bool(opt["amp"]))
         forward = _LossForward(self.model)
         if context.distributed:
-            # a step may leave parameters without gradient on one rank (the fusion's branches; a
-            # plugin detector that skips a layer on a batch without points), and DDP must know
-            forward = nn.parallel.DistributedDataParallel(forward, find_unused_parameters=True)
+            forward = nn.parallel.DistributedDataParallel(forward, find_unused_parameters=search)
         self.forward = forward
         self.epoch, self.epoch_step, self.step = 0, 0, 0
         self.best: dict[str, Any] | None = None

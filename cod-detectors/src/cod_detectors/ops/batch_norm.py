@@ -10,45 +10,61 @@ for them looks harmless on one process and is wrong under DistributedDataParalle
 - the norm's weight and bias get no gradient on that rank, and DDP without unused-parameter
   search expects one of every parameter from every rank.
 
-So the rows always go through the norm (torch normalizes an empty input to an empty output
-that stays in the autograd graph: zero gradients). A plain BatchNorm leaves its running mean
-and variance unchanged on an empty input but counts it in ``num_batches_tracked``, which sets
-the weights of the cumulative average (``momentum=None``: precise BatchNorm statistics); the
-count is put back, so an empty batch counts for nothing. A SyncBatchNorm keeps its count: its
-statistics are the global batch's, updated on every rank alike.
+So the rows always go through the norm, and an empty output stays in the autograd graph (zero
+gradients). Called in training mode, a plain BatchNorm would leave its running mean and
+variance alone on an empty input but count it in ``num_batches_tracked``, which sets the
+weights of the cumulative average (``momentum=None``: precise BatchNorm statistics).
 
 One row (a batch whose points all fall into one voxel, or into one site of a deep, strided
 layer) has no batch variance, and torch refuses it in training mode ("Expected more than 1
-value per channel"). Such a row is normalized with the running statistics, which it does not
-change (what a BatchNorm does in eval mode); a SyncBatchNorm of a distributed run normalizes
-it with the global batch's, as torch allows.
+value per channel").
+
+So rows that cannot give batch statistics, none or one, are normalized as in eval mode: with
+the running statistics, which they leave unchanged, and without counting them. The module is
+called with ``training`` switched off for that call (its hooks see that). A norm without
+running statistics (``track_running_stats=False``) is called as it is: an empty input works,
+one row keeps torch's error. A SyncBatchNorm that syncs (training, in a process group of more
+than one process) decides on the global row count, which costs one small all-reduce per call:
+with more than one row in all, the call syncs on every rank; with none or one, every rank
+normalizes as in eval mode, without a collective. (torch would accept one global row and
+divide by ``n - 1 = 0`` in its running variance, and would move the running statistics
+toward zero on an all-empty batch.)
 """
 
 from __future__ import annotations
 
 import torch
+import torch.distributed as dist
 from torch import nn
 
 __all__ = ["batch_norm_rows"]
 
 
+def _sync_group(norm: nn.Module) -> object | None:
+    """The process group a SyncBatchNorm syncs over now; None when it does not sync."""
+    if not isinstance(norm, nn.SyncBatchNorm) or not norm.training:
+        return None
+    if not (dist.is_available() and dist.is_initialized()):
+        return None
+    group = norm.process_group or dist.group.WORLD
+    return group if dist.get_world_size(group) > 1 else None
+
+
+def _as_in_eval(norm: nn.Module, rows: torch.Tensor) -> torch.Tensor:
+    norm.train(False)
+    try:
+        return norm(rows)
+    finally:
+        norm.train(True)
+
+
 def batch_norm_rows(norm: nn.Module, rows: torch.Tensor) -> torch.Tensor:
     """``norm(rows)`` for ``(N, C)`` rows, N ≥ 0 (see the module docstring for N ≤ 1)."""
-    count = getattr(norm, "num_batches_tracked", None)
-    if (
-        rows.shape[0] > 1
-        or count is None
-        or not norm.training
-        or isinstance(norm, nn.SyncBatchNorm)
-    ):
+    if not norm.training or getattr(norm, "num_batches_tracked", None) is None:
         return norm(rows)
-    if rows.shape[0] == 1:  # through the module, so that its hooks see the call
-        norm.train(False)
-        try:
-            return norm(rows)
-        finally:
-            norm.train(True)
-    before = count.clone()
-    out = norm(rows)
-    count.copy_(before)
-    return out
+    group = _sync_group(norm)
+    if group is not None:
+        total = torch.tensor([rows.shape[0]], dtype=torch.int64, device=rows.device)
+        dist.all_reduce(total, group=group)
+        return norm(rows) if int(total) > 1 else _as_in_eval(norm, rows)
+    return norm(rows) if rows.shape[0] > 1 else _as_in_eval(norm, rows)

@@ -9,8 +9,10 @@
 
 A tensor without sites (a batch whose point clouds have no point in range) runs on torch
 whatever the choice: spconv 2.3's regular conv refuses it (``tensor must not empty``), ours
-gives the empty output. Every later layer of that forward has no sites either, so one
-forward never mixes the backends' kernel maps.
+gives the empty output. An empty input stays empty through every later conv, so such a forward
+runs on torch throughout. (A strided conv without padding can also empty a non-empty tensor;
+an inverse conv of it after a spconv run then refuses the other backend's kernel map with a
+:class:`SparseBackendError`. No built-in detector inverts such a conv.)
 
 Set globally with :func:`set_backend`, or per module with the ``backend=`` argument.
 """
@@ -78,12 +80,12 @@ def spconv_has_cuda() -> bool:
 def resolve_backend(name: str | None, features: torch.Tensor) -> str:
     """The backend that runs now: ``"torch"`` or ``"spconv"``."""
     chosen = check_backend(name) if name is not None else get_backend()
-    if features.shape[0] == 0:  # see the module docstring
-        return "torch"
-    if chosen == "auto":
-        return "spconv" if features.is_cuda and spconv_has_cuda() else "torch"
     if chosen == "spconv" and not spconv_available():
         raise SparseBackendError(
             "sparse backend 'spconv' requested but spconv.pytorch is not importable"
         )
+    if features.shape[0] == 0:  # see the module docstring
+        return "torch"
+    if chosen == "auto":
+        return "spconv" if features.is_cuda and spconv_has_cuda() else "torch"
     return chosen
