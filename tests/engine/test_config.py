@@ -62,6 +62,10 @@ def test_overrides_parse_toml_values_and_check_types():
         ("optimization.lr", "not of the form key=value"),
         ("optimization.batch_size=0", "batch_size must be >= 1"),
         ("optimization=3", "optimization must be a table"),
+        # before, a duplicated class trained and then failed in the evaluation, saving nothing
+        ("model.class_names=['Car','Car']", "names Car more than once"),
+        ("model.class_names=['Car',' ']", "must be non-empty names"),
+        ("runtime.find_unused_parameters='yes'", "auto, on or off"),
     ],
 )
 def test_bad_overrides_are_one_line_errors(override, message):

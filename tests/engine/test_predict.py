@@ -120,6 +120,39 @@ def test_a_frame_that_fails_to_load_is_one_line_and_leaves_no_results(
     assert not (tmp_path / "out" / "data").exists()
 
 
+def test_a_folder_that_no_prediction_wrote_is_refused_and_kept(checkpoints, synthetic_root,
+                                                               tmp_path):  # fmt: skip
+    """A prediction replaces ``data/``, ``image_only/`` and ``label_2/`` whole; before, ``--out``
+    at a project folder deleted its ``data/``, and at a dataset root its ``label_2/``."""
+    project = tmp_path / "project"
+    (project / "data" / "mydataset").mkdir(parents=True)
+    (project / "data" / "mydataset" / "notes.txt").write_text("mine")
+    dataset = tmp_path / "dataset"
+    shutil.copytree(synthetic_root / "training", dataset / "training")
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    their_meta = tmp_path / "their_meta"
+    their_meta.mkdir()
+    (their_meta / "meta.json").write_text('{"author": "me"}')
+    for out, says in ((project, "holds data/ but no meta.json of a prediction"),
+                      (dataset / "training", "holds label_2/ but no meta.json of a prediction"),
+                      (a_file, "is not a folder"), (their_meta, "holds meta.json but no")):  # fmt: skip
+        code, output = _run("predict", "--checkpoint", str(checkpoints["lidar"]), "--method",
+                            "projection", "--out", str(out), "--no-progress")  # fmt: skip
+        assert code == 1 and says in output and str(out) in output, output
+        assert len(output.strip().splitlines()) == 1, output
+    assert (project / "data" / "mydataset" / "notes.txt").read_text() == "mine"
+    labels = sorted(p.name for p in (dataset / "training" / "label_2").iterdir())
+    assert labels == sorted(p.name for p in (synthetic_root / "training" / "label_2").iterdir())
+    assert (their_meta / "meta.json").read_text() == '{"author": "me"}'
+    # a folder of earlier results, or of a publish cut short after its meta.json, is rewritten
+    out = tmp_path / "results"
+    predict(checkpoint=checkpoints["lidar"], out_dir=out, method="projection", progress=False)
+    shutil.rmtree(out / "label_2")
+    predict(checkpoint=checkpoints["lidar"], out_dir=out, method="projection", progress=False)
+    assert sorted(p.stem for p in (out / "label_2").glob("*.txt")) == list(VAL_FRAMES)
+
+
 def test_bad_inputs_are_one_line(checkpoints, synthetic_root, tmp_path):
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(checkpoints["lidar"].read_bytes()[:1000])

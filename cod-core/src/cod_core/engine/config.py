@@ -198,8 +198,17 @@ def _check_ranges(config: Mapping) -> None:
             raise ConfigError(f"optimization.{key} must be a finite number >= 0, got {opt[key]}")
     if not 0.0 <= opt["ema_decay"] < 1.0:
         raise ConfigError(f"optimization.ema_decay must be in [0, 1), got {opt['ema_decay']}")
-    if not config["model"]["class_names"]:
+    names = list(config["model"]["class_names"])
+    if not names:
         raise ConfigError("model.class_names must name at least one class")
+    if any(not isinstance(n, str) or not n.strip() for n in names):
+        raise ConfigError(f"model.class_names must be non-empty names, got {names}")
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ConfigError(f"model.class_names names {', '.join(twice)} more than once: {names}")
+    if config["runtime"]["find_unused_parameters"] not in ("auto", "on", "off"):
+        raise ConfigError("runtime.find_unused_parameters must be auto, on or off, got "
+                          f"{config['runtime']['find_unused_parameters']!r}")  # fmt: skip
     runtime = config["runtime"]
     for key in ("devices", "threads", "log_every", "checkpoint_every_epochs"):
         if runtime[key] < 1:

@@ -35,6 +35,8 @@ from cod_core.engine.result_files import (
     IMAGE_ONLY_DIR,
     LABEL_DIR,
     RESULT_DIR,
+    check_results_folder,
+    holds_prediction,
     write_result_frame,
 )
 from cod_core.engine.threads import set_thread_pools
@@ -170,7 +172,15 @@ def _clean_stale_staging(out_dir: Path) -> None:
 
 
 def _publish(staging: Path, out_dir: Path) -> None:
-    """Move the staged folders and meta.json into ``out_dir``, replacing earlier results."""
+    """Move the staged folders and meta.json into ``out_dir``, replacing earlier results.
+
+    Over earlier results meta.json comes last (an interrupted publish never pairs a new
+    meta.json with old results); into a folder without results it comes first, so that a
+    publish interrupted midway leaves folders that :func:`check_results_folder` recognizes.
+    """
+    fresh = not holds_prediction(out_dir)
+    if fresh:
+        (staging / "meta.json").replace(out_dir / "meta.json")
     for name in (RESULT_DIR, IMAGE_ONLY_DIR, LABEL_DIR):
         new, old = staging / name, out_dir / name
         if not new.is_dir():
@@ -179,7 +189,8 @@ def _publish(staging: Path, out_dir: Path) -> None:
             trash = staging / f"old-{name}"
             old.rename(trash)
         new.rename(old)
-    (staging / "meta.json").replace(out_dir / "meta.json")
+    if not fresh:
+        (staging / "meta.json").replace(out_dir / "meta.json")
 
 
 def _meta(**fields: Any) -> str:
@@ -286,6 +297,8 @@ def predict_methods(
     if "cod" in folders and "matching" in folders:
         raise MethodError("methods cod and matching read images at different input sizes; "
                           "predict them in two passes")  # fmt: skip
+    for folder in folders.values():  # before any work: a folder we must not write fails at once
+        check_results_folder(folder)
     model, config = load_checkpoint(checkpoint)
     kind = config["model"]["kind"]
     image_model, image_kind, image_config = None, None, None
