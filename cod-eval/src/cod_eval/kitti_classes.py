@@ -14,6 +14,7 @@ from typing import Literal
 __all__ = [
     "DEFAULT_CLASSES",
     "DIFFICULTIES",
+    "KITTI_TYPES",
     "MAX_OCCLUSION",
     "MAX_TRUNCATION",
     "METRICS",
@@ -42,6 +43,20 @@ SUPPORTED_CLASSES: tuple[str, ...] = (
     "Van",
     "Truck",
     "Person_sitting",
+)
+# every object type of the KITTI label format (devkit_object's readme.txt); the devkit
+# compares types with strcasecmp, so "car" is Car. A type outside this list matches no class
+# and is reported by the folder loader (cod_eval.kitti_dirs), not dropped silently.
+KITTI_TYPES: tuple[str, ...] = (
+    "Car",
+    "Van",
+    "Truck",
+    "Pedestrian",
+    "Person_sitting",
+    "Cyclist",
+    "Tram",
+    "Misc",
+    "DontCare",
 )
 # ground truth of the neighbour class is neither rewarded nor punished (devkit cleanData)
 NEIGHBOUR_CLASSES: dict[str, str] = {"Car": "Van", "Pedestrian": "Person_sitting"}

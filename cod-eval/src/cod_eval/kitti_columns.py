@@ -5,7 +5,9 @@ One set of rules for every reader of KITTI lines (cod-eval's folders, the in-mem
 
 - every number is finite *as float32* (|v| <= 3.4e38): the detectors and datasets keep
   float32, so a value like ``1e300`` (finite in float64) would become infinity there;
-- box sizes ``h, w, l`` are >= 0, or all three are KITTI's ``-1`` ("not given", DontCare).
+- box sizes ``h, w, l`` are >= 0, or all three are KITTI's ``-1`` ("not given", DontCare);
+- a 2D box is not inverted: ``x1 <= x2`` and ``y1 <= y2`` (checked by the file readers of
+  :mod:`cod_eval.kitti_reader`; see :func:`inverted_box_rows` for how the devkit differs).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ __all__ = [
     "bad_size_rows",
     "describe_value",
     "finite_as_float32",
+    "inverted_box_rows",
 ]
 
 FileKind = Literal["label", "result"]
@@ -101,6 +104,20 @@ def bad_size_rows(dimensions: np.ndarray) -> np.ndarray:
     """(N,) bool for ``dimensions`` (N, 3) ``h, w, l``: a negative size other than -1 -1 -1."""
     not_given = (dimensions == -1.0).all(axis=1)
     return (dimensions < 0).any(axis=1) & ~not_given
+
+
+def inverted_box_rows(bbox: np.ndarray) -> np.ndarray:
+    """(N,) bool for ``bbox`` (N, 4) ``x1, y1, x2, y2``: ``x1 > x2`` or ``y1 > y2``.
+
+    Devkit deviation: ``evaluate_object.cpp`` reads such a box and scores it. Its
+    ``boxoverlap`` gives an inverted box zero overlap with everything, so an inverted result
+    is a false positive on bbox/AOS (its height is taken with ``fabs``); an inverted label
+    with ``y2 < y1`` has a negative height, so it is ignored in every difficulty, and one
+    with only ``x2 < x1`` counts and can never be matched. Both silently lower the AP, so the
+    readers reject the line instead. A degenerate box (``x1 == x2``, e.g. ``-1 -1 -1 -1``
+    for "no 2D box") is kept, as in the devkit.
+    """
+    return (bbox[:, 0] > bbox[:, 2]) | (bbox[:, 1] > bbox[:, 3])
 
 
 def describe_value(value: float) -> str:

@@ -3,6 +3,11 @@
 Frames are the ``<id>.txt`` files of the label folder (sorted), or the ids of a split file
 (one id per line). A frame without a result file counts as a frame without detections; how
 many there were is reported once (``LoadedFrames.missing_results``), not per frame.
+
+Layouts that would let a frame count twice or files be ignored are errors naming the folder:
+two files naming one frame (``3.txt`` beside ``000003.txt``), and result files both in the
+result folder and in its ``data/``. Lines whose type is no KITTI type (``Cars``) match no
+class; they are reported (one message per folder, with their counts), not dropped silently.
 """
 
 from __future__ import annotations
@@ -11,12 +16,13 @@ import errno
 import os
 import stat
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from cod_eval.kitti_classes import KITTI_TYPES
 from cod_eval.kitti_columns import FileKind, KittiFormatError
 from cod_eval.kitti_objects import KittiObjects
 from cod_eval.kitti_reader import parse_kitti_files, read_text
@@ -86,14 +92,45 @@ def _folder(path: Path, what: str) -> Path:
 def list_frame_ids(gt_dir: str | Path) -> list[str]:
     """The frame ids (file stems) of all ``*.txt`` files in ``gt_dir``, sorted."""
     gt_dir = _folder(Path(gt_dir), "ground-truth label folder")
-    ids = sorted(p.stem for p in gt_dir.glob("*.txt"))
-    if not ids:
+    names = _txt_names(gt_dir)
+    if not names:
         raise KittiFormatError(f"{gt_dir}: no label files (*.txt) in the ground-truth folder")
-    return ids
+    _check_one_file_per_frame(gt_dir, names)
+    return sorted(name[: -len(".txt")] for name in names)
 
 
 def _txt_names(folder: Path) -> set[str]:
     return {name for name in os.listdir(folder) if name.endswith(".txt")}
+
+
+def _frame_key(stem: str) -> str:
+    """The frame a file stem names: digits by their value (``3`` and ``000003`` alike, as a
+    split's ``3`` finds ``000003.txt``), anything else as written."""
+    return str(int(stem)) if stem.isascii() and stem.isdigit() else stem
+
+
+def _check_one_file_per_frame(folder: Path, names: Iterable[str]) -> None:
+    """:class:`KittiFormatError` naming both files when two ``.txt`` files of ``folder`` name
+    the same frame (``3.txt`` and ``000003.txt``): each would count as a frame of its own,
+    or one would be picked silently."""
+    first: dict[str, str] = {}
+    for name in sorted(names, key=lambda n: (len(n), n)):
+        key = _frame_key(name[: -len(".txt")])
+        if key in first:
+            raise KittiFormatError(
+                f"{first[key]!r} and {name!r} name the same frame ({key}); keep one of them",
+                path=folder,
+            )
+        first[key] = name
+
+
+def _counted(n: int, what: str) -> str:
+    return f"{n} {what}{'' if n == 1 else 's'}"
+
+
+def _examples(names: Iterable[str], k: int = 3) -> str:
+    ordered = sorted(names)
+    return ", ".join(repr(name) for name in ordered[:k]) + (", ..." if len(ordered) > k else "")
 
 
 def resolve_result_dir(result_dir: str | Path, frame_ids: Sequence[str] | None = None) -> Path:
@@ -101,6 +138,9 @@ def resolve_result_dir(result_dir: str | Path, frame_ids: Sequence[str] | None =
 
     ``data/`` is taken when ``result_dir`` itself holds no ``.txt`` file, or (given the
     ``frame_ids``) none that names a frame, e.g. ``OUT/log.txt`` beside ``OUT/data/``.
+    Result files in both (given ``frame_ids``: files naming a frame in both) are an
+    ambiguous layout, a :class:`KittiFormatError` naming the folder: taking one of them
+    would ignore the other's files without a word.
     """
     result_dir = _folder(Path(result_dir), "result folder")
     data = result_dir / "data"
@@ -109,11 +149,17 @@ def resolve_result_dir(result_dir: str | Path, frame_ids: Sequence[str] | None =
     own = _txt_names(result_dir)
     if not own:
         return data
+    inside = _txt_names(data)
     if frame_ids is not None:
         wanted = {f"{fid}.txt" for fid in frame_ids}
-        if not own & wanted and _txt_names(data) & wanted:
-            return data
-    return result_dir
+        own, inside = own & wanted, inside & wanted
+    if own and inside:
+        raise KittiFormatError(
+            f"ambiguous result folder: it holds result files ({_examples(own)}) and so does "
+            f"its data/ folder ({_counted(len(inside), 'file')}); keep the results in one of them",
+            path=result_dir,
+        )
+    return data if inside else result_dir
 
 
 def _label_path(gt_dir: Path, frame_id: str) -> Path:
@@ -151,6 +197,35 @@ def _objects(
     ]
 
 
+def _unknown_type_note(folder: Path, frames: Sequence[KittiObjects], role: str) -> str | None:
+    """One message for the lines of ``frames`` whose type is no KITTI type, with each type's
+    line and file counts (the devkit matches them to no class and says nothing)."""
+    names = [f.names for f in frames if len(f)]
+    if not names:
+        return None
+    frame = np.repeat(np.arange(len(names)), [len(n) for n in names])
+    uniq, inverse = np.unique(np.concatenate(names), return_inverse=True)
+    known = {t.lower() for t in KITTI_TYPES}
+    found = []  # (lines, name, files), most lines first
+    for k, name in enumerate(uniq.tolist()):
+        if name.lower() not in known:
+            lines = inverse == k
+            found.append((int(lines.sum()), name, len(np.unique(frame[lines]))))
+    if not found:
+        return None
+    found.sort(key=lambda item: (-item[0], item[1]))
+    items = ", ".join(
+        f"{name!r} ({_counted(n, role + ' line')} in {_counted(files, 'file')})"
+        for n, name, files in found[:5]
+    )
+    if len(found) > 5:
+        items += f" and {len(found) - 5} more"
+    types = ", ".join(KITTI_TYPES)
+    if len(found) == 1:
+        return f"{folder}: class {items} is not a KITTI type ({types}); its lines are not evaluated"
+    return f"{folder}: classes {items} are not KITTI types ({types}); their lines are not evaluated"
+
+
 def load_kitti_dirs(
     gt_dir: str | Path,
     result_dir: str | Path,
@@ -161,14 +236,21 @@ def load_kitti_dirs(
     """Read ground truth and results of all frames (or those of ``split``).
 
     ``on_frame(i, n)`` is called after each frame is read (for progress bars). Raises
-    :class:`KittiFormatError` for a missing label file, a malformed line or a frame listed
-    twice. Warns with :class:`NoResultsWarning` if no frame has a result file (the folder
-    holds no ``.txt`` file, or none that names a ground-truth frame).
+    :class:`KittiFormatError` for a missing label file, a malformed line, a frame listed
+    twice, two files naming one frame or result files both in ``result_dir`` and its
+    ``data/``. Lines of a type that is no KITTI type get a message (``messages``). Warns
+    with :class:`NoResultsWarning` if no frame has a result file (the folder holds no
+    ``.txt`` file, or none that names a ground-truth frame).
     """
     gt_dir = _folder(Path(gt_dir), "ground-truth label folder")
-    frame_ids = read_split(split) if split is not None else list_frame_ids(gt_dir)
+    if split is not None:
+        frame_ids = read_split(split)
+        _check_one_file_per_frame(gt_dir, _txt_names(gt_dir))
+    else:
+        frame_ids = list_frame_ids(gt_dir)
     res_dir = resolve_result_dir(result_dir, _candidate_names(frame_ids))
     result_files = _txt_names(res_dir)
+    _check_one_file_per_frame(res_dir, result_files)
     messages = []
     if not result_files:
         message = (
@@ -204,6 +286,10 @@ def load_kitti_dirs(
     found = dict(zip(dt_stems, _objects(dt_stems, dt_paths, dt_texts, "result")))
     dt = [found.get(stem) or KittiObjects.empty(stem, with_score=True) for stem in stems]
     missing = [stem for stem in stems if stem not in found]
+    for folder, frames, role in ((gt_dir, gt, "label"), (res_dir, found.values(), "result")):
+        note = _unknown_type_note(folder, list(frames), role)
+        if note is not None:
+            messages.append(note)
     if missing and len(missing) < n:
         messages.append(
             f"{len(missing)} of {n} frames have no result file in {res_dir} "

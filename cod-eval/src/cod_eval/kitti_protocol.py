@@ -18,6 +18,12 @@ differs from the C++ devkit, this module follows the C++ and says so at the plac
 DontCare areas on every metric (:func:`_dontcare_hits`), ground-truth height without
 ``abs`` (:func:`_ignored_gt`), detection height truncated to an integer
 (:func:`_ignored_det`), the AOS switch (:func:`_compute_aos`).
+
+Where the C++ (and the port) would read a line and silently lower the AP, COD's file
+readers refuse it instead, so it never reaches this module from disk: an inverted 2D box
+(``x1 > x2`` or ``y1 > y2``), which ``boxoverlap`` gives zero overlap with everything
+(:func:`cod_eval.kitti_columns.inverted_box_rows`). In-memory frames
+(:class:`~cod_eval.kitti_objects.KittiObjects`) keep the devkit's behaviour.
 """
 
 from __future__ import annotations

@@ -4,7 +4,8 @@
 FIFO, device, dangling link or link loop is a one-line :class:`KittiFormatError`, never a
 hang). :func:`parse_kitti_text` and :func:`parse_kitti_files` split it into lines; every
 non-blank line must have exactly its kind's column count (15 label, 16 result) and obey
-the value rules of :mod:`cod_eval.kitti_columns`.
+the value rules of :mod:`cod_eval.kitti_columns`, an inverted 2D box included (rejected
+here; the devkit would score it silently, see :func:`~cod_eval.kitti_columns.inverted_box_rows`).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from cod_eval.kitti_columns import (
     bad_size_rows,
     describe_value,
     finite_as_float32,
+    inverted_box_rows,
 )
 from cod_eval.kitti_objects import KittiObjects
 
@@ -135,7 +137,8 @@ def _locate_bad_number(path: str, numbers: list[str], line_nos: list[int]) -> Ki
 
 
 def _validate_values(values: np.ndarray, *, path: str, line_nos: Sequence[int]) -> None:
-    """Reject values that are not finite as float32, and negative sizes but ``-1 -1 -1``."""
+    """Reject values that are not finite as float32, negative sizes but ``-1 -1 -1``, and
+    inverted 2D boxes."""
     finite = finite_as_float32(values)
     if not finite.all():
         row, col = np.argwhere(~finite)[0]
@@ -157,6 +160,16 @@ def _validate_values(values: np.ndarray, *, path: str, line_nos: Sequence[int]) 
             path=path,
             line=line_nos[row],
         )
+    inverted = inverted_box_rows(values[:, 3:7])
+    if inverted.any():  # the devkit scores it as zero overlap; see inverted_box_rows
+        row = int(np.argmax(inverted))
+        x1, y1, x2, y2 = (describe_value(v) for v in values[row, 3:7])
+        which = f"x1={x1} > x2={x2}" if values[row, 3] > values[row, 5] else f"y1={y1} > y2={y2}"
+        raise KittiFormatError(
+            f"inverted 2D box ({which}); a box needs x1 <= x2 and y1 <= y2",
+            path=path,
+            line=line_nos[row],
+        )
 
 
 def parse_kitti_text(text: str, *, path: str, kind: FileKind) -> tuple[list[str], np.ndarray]:
@@ -166,7 +179,8 @@ def parse_kitti_text(text: str, *, path: str, kind: FileKind) -> tuple[list[str]
     (C = 15 for labels, 16 for results). Blank lines are skipped; a leading byte-order mark
     is dropped. Raises :class:`KittiFormatError` (naming ``path`` and the 1-based line
     number) for a wrong column count, a non-numeric field, a value not finite as float32,
-    or a negative box size (the KITTI "not given" size ``-1 -1 -1`` is accepted).
+    a negative box size (the KITTI "not given" size ``-1 -1 -1`` is accepted) or an
+    inverted 2D box (``x1 > x2`` or ``y1 > y2``).
     """
     ncols = NUM_COLUMNS[kind]
     names, numbers, line_nos = _tokenize(text.removeprefix("\ufeff"), path=path, kind=kind)
@@ -215,7 +229,11 @@ def parse_kitti_files(
         values = np.array(numbers, dtype=np.float64).reshape(len(names), ncols - 1)
     except ValueError:
         raise reraise(None) from None
-    good = finite_as_float32(values).all(axis=1) & ~bad_size_rows(values[:, 7:10])
+    good = (
+        finite_as_float32(values).all(axis=1)
+        & ~bad_size_rows(values[:, 7:10])
+        & ~inverted_box_rows(values[:, 3:7])
+    )
     if not good.all():
         raise reraise(int(np.argmin(good)))
     return np.array(names, dtype=str), values, counts
