@@ -20,9 +20,15 @@ def one_line(exc: Exception) -> str:
 
 
 def detect_format(root: Path) -> str:
-    """``kitti`` or ``dair-v2x-i`` from a dataset root's layout."""
+    """``kitti`` or ``dair-v2x-i`` from a dataset root's layout; a folder inside a dataset root
+    (``ROOT/training``, a ``velodyne`` folder) is an error that names the folder meant."""
+    from cod_datasets.frame_lists import parent_hint
+
     if (root / "training").is_dir() or (root / "testing").is_dir():
         return "kitti"
+    hint = parent_hint(root)
+    if hint:
+        raise CodInputError(hint, path=root)
     if (root / "data_info.json").is_file() or (root / "velodyne").is_dir():
         return "dair-v2x-i"
     raise CodInputError(

@@ -2,7 +2,7 @@
 
 Layout::
 
-    ROOT/data_info.json                            (optional: else every velodyne/*.pcd)
+    ROOT/data_info.json                            (optional: else every frame found)
     ROOT/image/{id}.jpg
     ROOT/velodyne/{id}.pcd                         (virtual-LiDAR frame; ascii, binary or LZF)
     ROOT/calib/camera_intrinsic/{id}.json          (cam_K)
@@ -63,6 +63,7 @@ from cod_datasets.fileio import (
     read_id_list,
     read_image_rgb,
 )
+from cod_datasets.frame_lists import frames_from_folders, parent_hint
 from cod_datasets.frame_sequence import FrameSequence
 from cod_datasets.labels import DEFAULT_CLASSES, class_labels
 from cod_datasets.pcd import read_pcd
@@ -118,12 +119,16 @@ class DairV2XIDataset(FrameSequence):
         self._ids = self._split_ids(sorted(self._entries))
 
     def _read_index(self) -> dict[str, dict[str, str]]:
+        """The frames of ``data_info.json``, or without it every frame found in the folders.
+
+        Found in the folders: every id of ``velodyne/*.pcd``, ``label/virtuallidar/*.json``
+        (but for ``test``), and unless ``lidar_only`` of ``image/*.jpg`` and both calibration
+        folders. A frame that lacks one of those files is an error naming it, never a frame
+        left out (as for KITTI: :func:`cod_datasets.kitti.read_split_ids`).
+        """
         info_path = self.root / "data_info.json"
         if not os.path.lexists(info_path):
-            velodyne = self.root / "velodyne"
-            if not velodyne.is_dir():
-                raise CodInputError("neither data_info.json nor a velodyne folder", path=self.root)
-            return {p.stem: {} for p in velodyne.glob("*.pcd")}
+            return {i: {} for i in self._frames_found()}
         data = read_dair_json(info_path, "data_info")
         if not isinstance(data, list):
             raise CodInputError("expected a JSON list of frames", path=info_path)
@@ -143,6 +148,24 @@ class DairV2XIDataset(FrameSequence):
                 )
             entries[frame_id], first[frame_id] = entry, i
         return entries
+
+    def _frames_found(self) -> list[str]:
+        velodyne, hint = self.root / "velodyne", parent_hint(self.root)
+        if not velodyne.is_dir():
+            raise CodInputError(
+                hint or "neither data_info.json nor a velodyne folder", path=self.root
+            )
+        parts = {"point cloud": (velodyne, ".pcd")}
+        if self.split != "test":
+            parts["label"] = (self.root / "label" / "virtuallidar", ".json")
+        if not self.lidar_only:
+            parts["image"] = (self.root / "image", ".jpg")
+            parts["camera intrinsic"] = (self.root / "calib" / "camera_intrinsic", ".json")
+            parts["extrinsic"] = (self.root / "calib" / "virtuallidar_to_camera", ".json")
+        ids = frames_from_folders(parts, base=self.root)
+        if not ids and hint:
+            raise CodInputError(hint, path=self.root)
+        return ids
 
     def _split_ids(self, ids: list[str]) -> list[str]:
         split_json = self.root / "split_data.json"

@@ -2,7 +2,7 @@
 
 Every reader raises :class:`cod_core.errors.CodInputError` (one line naming the file) for bad
 input: invalid JSON, a key given twice in one object, a value that is not a finite number or
-does not fit float32, a split that is not a list of frame ids.
+does not fit float32, a split that is not a list of frame ids or names a frame twice.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from cod_core.errors import CodInputError
-from cod_datasets.fileio import read_file_text
+from cod_datasets.fileio import frame_key, read_file_text
 
 DAIR_CLASSES = (
     "Car",
@@ -77,7 +77,11 @@ def _number(value: Any, *, key: str, path: Path, index: int) -> float:
 
 
 def read_split_lists(path: Path) -> dict[str, set[str]]:
-    """``split_data.json``: an object mapping each split name to a list of frame ids."""
+    """``split_data.json``: an object mapping each split name to a list of frame ids.
+
+    A frame listed twice in one split (the same id, or the same number: ``3``, ``"000003"``)
+    is an error naming both entries, as in a split list.
+    """
     splits = read_dair_json(path, "split")
     if not isinstance(splits, dict):
         raise CodInputError(
@@ -90,6 +94,22 @@ def read_split_lists(path: Path) -> dict[str, set[str]]:
             raise CodInputError(
                 f"split {name!r} is not a list of frame ids (got {type(ids).__name__})", path=path
             )
+        first: dict[str | int, int] = {}
+        for index, frame_id in enumerate(ids):
+            key = frame_key(frame_id)
+            if key in first:
+                before = first[key]
+                same = ids[before] == frame_id
+                where = (
+                    f"entries {before} and {index}"
+                    if same
+                    else f"entry {before} as {ids[before]!r}, entry {index} as {frame_id!r}"
+                )
+                shown = repr(frame_id) if same else str(key)
+                raise CodInputError(
+                    f"split {name!r} lists frame {shown} twice ({where})", path=path
+                )
+            first[key] = index
         out[name] = {str(i) for i in ids}
     return out
 

@@ -82,10 +82,44 @@ def read_file_text(path: str | os.PathLike[str], what: str) -> str:
         ) from None
 
 
+def frame_key(frame_id: str | int) -> str | int:
+    """What makes two spellings of a frame id the same frame: the number of an all-digit id
+    (``3``, ``000003``), else the id itself."""
+    if isinstance(frame_id, int):
+        return frame_id
+    return int(frame_id) if frame_id.isascii() and frame_id.isdigit() else frame_id
+
+
 def read_id_list(path: str | os.PathLike[str]) -> list[str]:
-    """Frame ids of a split list (``ImageSets/{split}.txt``): one per line, blank lines skipped."""
+    """Frame ids of a split list (``ImageSets/{split}.txt``): one per line, blank lines skipped.
+
+    Raises:
+        CodInputError: a frame listed twice, as the same id or as the same number written
+            differently (``3`` and ``000003``): it would be read, trained on and counted twice.
+            The message names both lines.
+    """
     text = read_file_text(path, "split list")
-    return [line.strip() for line in text.splitlines() if line.strip()]
+    ids: list[str] = []
+    first: dict[str | int, tuple[int, str]] = {}
+    for line_no, line in enumerate(text.splitlines(), start=1):
+        token = line.strip()
+        if not token:
+            continue
+        key = frame_key(token)
+        if key in first:
+            before, spelled = first[key]
+            where = (
+                f"lines {before} and {line_no}"
+                if spelled == token
+                else f"line {before} as {spelled!r}, line {line_no} as {token!r}"
+            )
+            shown = repr(token) if spelled == token else str(key)
+            raise CodInputError(
+                f"frame {shown} listed twice ({where}); it would count twice", path=path
+            )
+        first[key] = (line_no, token)
+        ids.append(token)
+    return ids
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes | memoryview | np.ndarray) -> None:

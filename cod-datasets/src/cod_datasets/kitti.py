@@ -4,7 +4,8 @@ Layout::
 
     ROOT/training/{velodyne/*.bin, image_2/*.png, calib/*.txt, label_2/*.txt}
     ROOT/testing/{velodyne, image_2, calib}
-    ROOT/ImageSets/{train,val,trainval,test}.txt   (optional; else every id of the folder)
+    ROOT/ImageSets/{train,val,trainval,test}.txt   (optional; else every frame of the folder,
+                                                    each with all its files: read_split_ids)
 
 Frames come with LiDAR-frame boxes (``cod_core.geometry.camera_to_lidar_boxes``) and every
 labelled object: training classes indexed, other types (Van, Person_sitting, ...) kept with
@@ -30,6 +31,7 @@ from cod_datasets.fileio import (
     read_velodyne_bin,
     regular_file,
 )
+from cod_datasets.frame_lists import frames_from_folders, parent_hint
 from cod_datasets.frame_sequence import FrameSequence
 from cod_datasets.labels import DEFAULT_CLASSES, annotations_from_rows, read_kitti_label
 
@@ -47,10 +49,20 @@ def split_folder(split: str) -> str:
     return SPLIT_FOLDERS.get(split, "training")
 
 
-def read_split_ids(root: Path, split: str, folder: Path) -> list[str]:
-    """Frame ids of ``split``: ``ImageSets/{split}.txt`` when present, else every velodyne file.
+def read_split_ids(
+    root: Path, split: str, folder: Path, *, labels: bool = True, images: bool = True
+) -> list[str]:
+    """Frame ids of ``split``: ``ImageSets/{split}.txt`` when present, else every frame found.
 
     ``all`` is every frame of the folder, whatever ImageSets lists.
+
+    Without a split list, the frames are every id found in the folders the reader reads:
+    ``velodyne/*.bin`` and ``calib/*.txt``, ``label_2/*.txt`` when ``labels``, ``image_2/*.png``
+    when ``images``. A frame that lacks one of those files is an error naming the missing file
+    (:func:`~cod_datasets.frame_lists.frames_from_folders`), not a frame left out: a root that
+    a user passes is meant to be read whole, and a frame left out silently would take its labels
+    with it (evaluation would count fewer objects and say nothing). To read fewer frames, list
+    them in ``ImageSets/{split}.txt``. Hidden files (``._000001.bin``) are no frames.
     """
     listing = root / "ImageSets" / f"{split}.txt"
     if split != "all" and os.path.lexists(listing):
@@ -62,10 +74,18 @@ def read_split_ids(root: Path, split: str, folder: Path) -> list[str]:
         )
     velodyne = folder / "velodyne"
     if not velodyne.is_dir():
+        hint = parent_hint(root)
+        if hint:
+            raise CodInputError(hint, path=root)
         raise CodInputError(
             "no velodyne folder (is this a KITTI object dataset root?)", path=velodyne
         )
-    return sorted(p.stem for p in velodyne.glob("*.bin"))
+    parts = {"point cloud": (velodyne, ".bin"), "calibration": (folder / "calib", ".txt")}
+    if labels:
+        parts["label"] = (folder / "label_2", ".txt")
+    if images:
+        parts["image"] = (folder / "image_2", ".png")
+    return frames_from_folders(parts, base=folder)
 
 
 class KittiDataset(FrameSequence):
@@ -109,7 +129,9 @@ class KittiDataset(FrameSequence):
         self.folder = self.root / split_folder(split)
         self.lidar_only = lidar_only
         self.with_labels = (split != "test") if labels is None else labels
-        self._ids = read_split_ids(self.root, split, self.folder)
+        self._ids = read_split_ids(
+            self.root, split, self.folder, labels=self.with_labels, images=not lidar_only
+        )
 
     @property
     def frame_ids(self) -> list[str]:

@@ -1,0 +1,178 @@
+"""Which frames a reader reads: a split list that names a frame twice is an error, a frame list
+derived from the folders never drops a frame silently, and a root one level too deep gets a
+hint at its parent. Each case edits a copy of a small synthetic set or of the real samples."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from cod_core.errors import CodInputError
+from cod_datasets.cli import data
+from cod_datasets.dair import DairV2XIDataset
+from cod_datasets.kitti import KittiDataset
+
+
+@pytest.fixture
+def kitti_copy(synthetic_kitti: Path, tmp_path: Path) -> Path:
+    root = tmp_path / "k"
+    shutil.copytree(synthetic_kitti, root)
+    return root
+
+
+@pytest.fixture
+def dair_copy(synthetic_dair: Path, tmp_path: Path) -> Path:
+    root = tmp_path / "d"
+    shutil.copytree(synthetic_dair, root)
+    return root
+
+
+def _one_line(exc: pytest.ExceptionInfo, path: Path, message: str) -> None:
+    text = str(exc.value)
+    assert "\n" not in text and str(path) in text and message in text, text
+
+
+# ---------------------------------------------------------------- a frame listed twice
+
+
+@pytest.mark.parametrize(
+    "listing,message",
+    [
+        ("000000\n000000\n000001\n", "frame '000000' listed twice (lines 1 and 2)"),
+        ("000003\n\n000001\n3\n", "frame 3 listed twice (line 1 as '000003', line 4 as '3')"),
+    ],
+    ids=["same-id", "same-number"],
+)
+def test_kitti_split_list_with_a_frame_twice(kitti_copy, listing, message):
+    path = kitti_copy / "ImageSets" / "val.txt"
+    path.write_text(listing)
+    with pytest.raises(CodInputError) as exc:
+        KittiDataset(kitti_copy, "val")
+    _one_line(exc, path, message)
+
+
+def test_cli_stats_refuses_a_split_list_with_a_frame_twice(kitti_copy):
+    path = kitti_copy / "ImageSets" / "val.txt"
+    path.write_text("000000\n000000\n000001\n")
+    result = CliRunner().invoke(data, ["stats", str(kitti_copy), "--split", "val"])
+    assert result.exit_code == 1, result.output
+    assert result.output.strip().count("\n") == 0, result.output
+    assert f"{path}: frame '000000' listed twice (lines 1 and 2)" in result.output
+
+
+def test_dair_split_lists_with_a_frame_twice(dair_copy):
+    split_json = dair_copy / "split_data.json"
+    split_json.write_text(json.dumps({"train": ["000000", "000000"]}))
+    with pytest.raises(CodInputError) as exc:
+        DairV2XIDataset(dair_copy, "train")
+    _one_line(exc, split_json, "split 'train' lists frame '000000' twice (entries 0 and 1)")
+    split_json.write_text(json.dumps({"train": ["000000", 0]}))
+    with pytest.raises(CodInputError) as exc:
+        DairV2XIDataset(dair_copy, "train")
+    _one_line(
+        exc, split_json, "split 'train' lists frame 0 twice (entry 0 as '000000', entry 1 as 0)"
+    )
+    split_json.unlink()
+    listing = dair_copy / "ImageSets" / "train.txt"
+    listing.parent.mkdir()
+    listing.write_text("000000\n000000\n")
+    with pytest.raises(CodInputError) as exc:
+        DairV2XIDataset(dair_copy, "train")
+    _one_line(exc, listing, "frame '000000' listed twice (lines 1 and 2)")
+
+
+# ---------------------------------------------------------------- frames from the folders
+
+
+def _without_image_sets(root: Path) -> Path:
+    shutil.rmtree(root / "ImageSets")
+    return root
+
+
+@pytest.mark.parametrize(
+    "removed,message",
+    [
+        ("velodyne/000001.bin", "point cloud file not found"),
+        ("label_2/000001.txt", "label file not found"),
+        ("calib/000001.txt", "calibration file not found"),
+        ("image_2/000001.png", "image file not found"),
+    ],
+)
+@pytest.mark.parametrize("split", ["train", "all"])
+def test_kitti_frame_list_from_the_folders_never_drops_a_frame(kitti_copy, removed, message, split):
+    root = _without_image_sets(kitti_copy)
+    path = root / "training" / removed
+    path.unlink()
+    with pytest.raises(CodInputError) as exc:
+        KittiDataset(root, split)
+    _one_line(exc, path, message)
+    assert "1 of 4 frames" in str(exc.value)
+
+
+def test_kitti_frame_list_checks_only_what_the_reader_reads(kitti_copy):
+    root = _without_image_sets(kitti_copy)
+    (root / "training" / "image_2" / "000001.png").unlink()
+    assert len(KittiDataset(root, "train", lidar_only=True)) == 4  # the header is optional
+    (root / "training" / "label_2" / "000002.txt").unlink()
+    assert len(KittiDataset(root, "train", lidar_only=True, labels=False)) == 4
+    (root / "training" / "velodyne" / "000003.bin").unlink()
+    with pytest.raises(CodInputError, match=r"000003\.bin: point cloud file not found"):
+        KittiDataset(root, "train", lidar_only=True, labels=False)
+
+
+def test_kitti_real_root_without_velodyne_file(kitti_samples, tmp_path):
+    root = tmp_path / "kitti"
+    shutil.copytree(kitti_samples, root)
+    path = root / "training" / "velodyne" / "000001.bin"
+    path.unlink()
+    result = CliRunner().invoke(data, ["stats", str(root)])
+    assert result.exit_code == 1, result.output
+    assert result.output.strip().count("\n") == 0, result.output
+    assert f"{path}: point cloud file not found" in result.output
+    assert "1 of 6 frames" in result.output
+
+
+def test_dair_frame_list_from_the_folders_never_drops_a_frame(dair_samples, tmp_path):
+    root = tmp_path / "dair"
+    shutil.copytree(dair_samples, root)
+    assert DairV2XIDataset(root, "train", lidar_only=True).frame_ids == ["001366"]
+    label = root / "label" / "virtuallidar" / "001367.json"
+    label.write_text("[]")
+    with pytest.raises(CodInputError) as exc:
+        DairV2XIDataset(root, "train", lidar_only=True)
+    _one_line(exc, root / "velodyne" / "001367.pcd", "point cloud file not found")
+    assert "1 of 2 frames" in str(exc.value)
+    assert DairV2XIDataset(root, "test", lidar_only=True).frame_ids == ["001366"]
+
+
+# ---------------------------------------------------------------- a root one level too deep
+
+
+def test_kitti_root_one_level_too_deep_hints_at_its_parent(kitti_copy):
+    folder = kitti_copy / "training"
+    for split in ("val", "all"):
+        with pytest.raises(CodInputError) as exc:
+            KittiDataset(folder, split)
+        _one_line(exc, folder, f"pass its parent {kitti_copy}")
+    out = kitti_copy.parent / "frame.png"
+    for args in (["show", str(folder), "--frame", "1", "--out", str(out)], ["stats", str(folder)]):
+        result = CliRunner().invoke(data, args)
+        assert result.exit_code == 1, result.output
+        assert result.output.strip().count("\n") == 0, result.output
+        assert "training/ or testing/ folder of a KITTI root" in result.output
+        assert f"pass its parent {kitti_copy}" in result.output
+    with pytest.raises(CodInputError) as exc:
+        DairV2XIDataset(folder, "all")
+    _one_line(exc, folder, f"pass its parent {kitti_copy}")
+
+
+def test_point_cloud_folder_as_root_hints_at_the_dataset_root(dair_copy):
+    folder = dair_copy / "velodyne"
+    result = CliRunner().invoke(data, ["stats", str(folder)])
+    assert result.exit_code == 1, result.output
+    assert result.output.strip().count("\n") == 0, result.output
+    assert "holds point cloud files itself" in result.output
