@@ -1,5 +1,7 @@
-"""A diverged training (its loss NaN or infinite) stops at that step, in one line naming the
-step and the losses, and saves nothing: never NaN weights scored as a model that finds nothing."""
+"""A diverged training (its loss NaN or infinite, its outputs non-finite where they are matched,
+its weights non-finite after a step) stops at that step, in one line naming the step and what
+is not finite, and saves nothing: never NaN weights scored as a model that finds nothing; and a
+checkpoint with NaN weights does not load."""
 
 from __future__ import annotations
 
@@ -53,3 +55,43 @@ def test_cod_train_says_it_in_one_line(synthetic_root: Path, tmp_path):
     assert result.exit_code == 1, result.output
     assert result.output.startswith("Error: the loss is nan at step 2")
     assert len(result.output.strip().splitlines()) == 1 and "Traceback" not in result.output
+
+
+def test_weights_made_non_finite_by_the_last_step_are_not_saved(run_config, tmp_path):
+    """The loss of the last step is finite (about 1e25), its update is not: the loss check
+    sees that only in a step after, which this run does not have. Before, the run ended rc 0
+    with 543 non-finite weights in last.pt."""
+    config = run_config("optimization.lr=1e8", "optimization.max_steps=3")
+    with pytest.raises(TrainingDivergedError, match="weight tensors are not finite after step 3"):
+        train(config, out_dir=tmp_path, progress=False)
+    assert not (tmp_path / "checkpoints" / "last.pt").exists()
+    assert '"type": "diverged"' in (tmp_path / "log.jsonl").read_text()
+
+
+def test_non_finite_outputs_in_the_matcher_are_a_divergence(run_config, tmp_path):
+    """RT-DETR's matcher met NaN logits before the loss; before, scipy's "matrix contains
+    invalid numeric entries" left a traceback."""
+    config = run_config("optimization.lr=1e8", "optimization.max_steps=3", kind="image")
+    with pytest.raises(TrainingDivergedError, match="matching cost of sample 0 is not finite"):
+        train(config, out_dir=tmp_path, progress=False)
+    assert not (tmp_path / "checkpoints" / "last.pt").exists()
+
+
+def test_a_checkpoint_with_non_finite_weights_does_not_load(run_config, tmp_path):
+    """Before, a NaN checkpoint predicted rc 0, results for every frame."""
+    from cod_core.engine.checkpoint import CheckpointError, load_checkpoint, read_checkpoint
+    from cod_core.engine.checkpoint import write_checkpoint as write
+
+    result = train(run_config("optimization.max_steps=1"), out_dir=tmp_path, progress=False)
+    state = read_checkpoint(result.last_checkpoint)
+    for weights in (
+        state["model"],
+        state.get("inference") or {},
+        (state.get("ema") or {}).get("module", {}),
+    ):
+        for value in weights.values():
+            if value.is_floating_point():
+                value.fill_(float("nan"))
+    write(tmp_path / "nan.pt", state)
+    with pytest.raises(CheckpointError, match=r"nan\.pt: .* weight tensors are not finite"):
+        load_checkpoint(tmp_path / "nan.pt")

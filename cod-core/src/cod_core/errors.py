@@ -32,3 +32,8 @@ class UnknownPluginError(KeyError):
 class TrainingDivergedError(FloatingPointError):
     """A training step's loss is NaN or infinite; the message names the step and the parts
     (raised by the engine before the optimizer step, so no NaN weights are saved)."""
+
+
+class NonFiniteOutputError(FloatingPointError):
+    """A model's outputs hold NaN or infinity where they are matched to targets (RT-DETR's
+    Hungarian matcher); in training the engine reports it as a diverged step."""

@@ -170,6 +170,12 @@ def load_weights(model: nn.Module, weights: Mapping[str, torch.Tensor], *, path:
             if keys:
                 parts.append(f"{len(keys)} {label} ({', '.join(keys[:3])})")
         raise CheckpointError(f"weights do not fit the model: {'; '.join(parts)}", path=path)
+    from cod_core.engine.divergence import non_finite_tensors
+
+    bad = non_finite_tensors(weights)
+    if bad:
+        raise CheckpointError(f"{len(bad)} weight tensors are not finite ({', '.join(bad[:3])}):"
+                              " the training diverged; use a checkpoint from before", path=path)  # fmt: skip
     model.load_state_dict(weights)
 
 

@@ -47,7 +47,7 @@ from cod_core.engine.distributed import (
     setup_distributed,
     unused_parameter_search,
 )
-from cod_core.engine.divergence import divergence_error
+from cod_core.engine.divergence import DivergenceGuard
 from cod_core.engine.ema import ModelEMA
 from cod_core.engine.evaluation import (
     auto_metric,
@@ -154,6 +154,7 @@ class _Run:
         self.best: dict[str, Any] | None = None
         self.checkpoints = out_dir / "checkpoints"
         self.log = RunLog(out_dir / "log.jsonl", enabled=context.is_main)
+        self.guard = DivergenceGuard(log=self.log, checkpoints=self.checkpoints)
         self.history: list[dict[str, Any]] = []
         self._val_frames = None
         #: (step, weights) of the last evaluated model (EMA and precise BN applied)
@@ -208,6 +209,7 @@ class _Run:
         }
 
     def save(self) -> None:
+        self.check_weights()
         rng = self.rng_states()
         if self.context.is_main:
             write_checkpoint(self.checkpoints / "last.pt", self.state(rng))
@@ -233,7 +235,12 @@ class _Run:
                     self.context.device)  # fmt: skip
 
     # ------------------------------------------------------------------ evaluation
+    def check_weights(self) -> None:
+        models = [self.model] + ([] if self.ema is None else [self.ema.module])
+        self.guard.weights(models, step=self.step, epoch=self.epoch)
+
     def evaluate(self) -> None:
+        self.check_weights()
         if self._val_frames is None:
             self._val_frames = self._dataset(self.config["data"]["val_split"], train=False)
         model = self.ema.module if self.ema is not None else self.model
@@ -270,16 +277,13 @@ class _Run:
     def train_step(self, batch: Any) -> tuple[float, dict[str, float]]:
         batch = batch.to(self.context.device)
         batch.needs_detections = False  # a step reads the losses only (models may skip decoding)
-        with self.precision.autocast():
+        with self.precision.autocast(), self.guard.outputs(step=self.step + 1, epoch=self.epoch):
             total, parts = self.forward(batch)
         self.optimizer.zero_grad(set_to_none=True)
         self.precision.backward(total)
         value, values = float(total.detach()), {k: float(v) for k, v in parts.items()}
-        if any_rank(self.context, not math.isfinite(value)):  # before the step changes weights
-            error = divergence_error(value, values, step=self.step + 1, epoch=self.epoch,
-                                     checkpoints=self.checkpoints)  # fmt: skip
-            self.log.write({"type": "diverged", "step": self.step + 1, "message": str(error)})
-            raise error
+        self.guard.loss(value, values, step=self.step + 1, epoch=self.epoch,  # before the step
+                        anywhere=any_rank(self.context, not math.isfinite(value)))  # fmt: skip
         clip = self.config["optimization"]["grad_clip"]
         if clip > 0:
             self.precision.unscale_(self.optimizer)

@@ -15,6 +15,8 @@ import torch
 from scipy.optimize import linear_sum_assignment
 from torch import Tensor
 
+from cod_core.errors import NonFiniteOutputError
+
 from .box_ops import box_cxcywh_to_xyxy, generalized_box_iou
 from .targets import DetectionTarget
 
@@ -79,7 +81,12 @@ class HungarianMatcher:
                 out.append((empty, empty.clone()))
                 continue
             cost = self.cost_matrix(logits[b, queries], boxes[b, queries], target)
-            rows, cols = linear_sum_assignment(cost.cpu().numpy().astype(np.float64))
+            cost = cost.cpu().numpy().astype(np.float64)
+            if not np.isfinite(cost).all():  # scipy's own error would name no cause
+                raise NonFiniteOutputError(
+                    f"the matching cost of sample {b} is not finite: its logits or boxes are"
+                )
+            rows, cols = linear_sum_assignment(cost)
             out.append(
                 (
                     queries[torch.as_tensor(rows, dtype=torch.int64, device=device)],
