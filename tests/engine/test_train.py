@@ -101,6 +101,28 @@ def test_resume_reaches_the_uninterrupted_weights(run_config, tmp_path, ema, sam
     assert a["scheduler"]["last_epoch"] == b["scheduler"]["last_epoch"] == 6
 
 
+def test_a_resume_with_more_max_steps_continues_the_epoch_that_max_steps_ended(
+    run_config, tmp_path
+):
+    """2 of an epoch's 4 steps, then ``--resume --max-steps 3``: the third step, as in a run of
+    3 steps (a constant schedule, so that the step limit does not change the learning rates).
+    Before, the epoch ended by max_steps counted as done: the resume trained nothing."""
+    fixed = ("optimization.schedule='constant'", "optimization.warmup_steps=0")
+    full = train(run_config(*fixed, "optimization.max_steps=3"), out_dir=tmp_path / "full",
+                 progress=False)  # fmt: skip
+    short = train(run_config(*fixed, "optimization.max_steps=2"), out_dir=tmp_path / "cut",
+                  progress=False)  # fmt: skip
+    assert short.steps == 2 and not short.interrupted
+    state = read_checkpoint(short.last_checkpoint)
+    assert (state["epoch"], state["epoch_step"]) == (0, 2)
+    resumed = train(run_config(*fixed, "optimization.max_steps=3"), out_dir=tmp_path / "cut",
+                    progress=False, resume=True)  # fmt: skip
+    assert resumed.steps == 3
+    a, b = read_checkpoint(full.last_checkpoint), read_checkpoint(resumed.last_checkpoint)
+    for name, value in a["model"].items():
+        torch.testing.assert_close(b["model"][name], value, rtol=0, atol=1e-6, msg=name)
+
+
 def test_resume_refuses_another_detector_and_damaged_files(run_config, tmp_path):
     train(run_config("optimization.max_steps=1"), out_dir=tmp_path, progress=False)
     with pytest.raises(CodInputError, match="already holds a run"):  # never overwritten

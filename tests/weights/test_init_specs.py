@@ -103,3 +103,16 @@ def test_wrong_file_for_a_role_is_one_line(files) -> None:
     with pytest.raises(WeightsError) as info:
         apply_init_specs(detector, [f"lidar={files['coco']}"])
     assert str(info.value) == f"{files['coco']}: rtdetr weights (ema.module), not openpcdet"
+
+
+def test_a_checkpoint_of_which_nothing_loads_is_refused(tmp_path) -> None:
+    """An OpenPCDet file whose keys map to nothing of the model. Before, the run trained from
+    scratch and said so only in its log (``Loaded 0 of 66 tensors``)."""
+    foreign = tmp_path / "foreign.pth"
+    torch.save({"model_state": {"vfe.pfn_layers.0.linear.weight": torch.ones(3, 3)}}, foreign)
+    detector = get_detector("pointpillars").build("tiny", class_names=KITTI_CLASSES)
+    before = {k: v.clone() for k, v in detector.state_dict().items()}
+    with pytest.raises(WeightsError, match=r"foreign\.pth: none of the \d+ tensors") as info:
+        apply_init_specs(detector, [f"lidar={foreign}"])
+    assert "is it a checkpoint of this model?" in str(info.value)
+    assert all(torch.equal(v, detector.state_dict()[k]) for k, v in before.items())

@@ -36,6 +36,7 @@ __all__ = [
     "rank_rng",
     "read_checkpoint",
     "restore_rng",
+    "seed_everything",
     "write_checkpoint",
 ]
 
@@ -56,6 +57,13 @@ def package_versions() -> dict[str, str]:
         except PackageNotFoundError:
             continue
     return found
+
+
+def seed_everything(seed: int) -> None:
+    """Seed Python, numpy and torch (CPU and CUDA)."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
 
 
 def capture_rng(device: torch.device | None = None) -> dict[str, Any]:

@@ -14,14 +14,12 @@ of an uninterrupted run.
 from __future__ import annotations
 
 import math
-import random
 from collections.abc import Mapping
 from copy import deepcopy as copy_module
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from rich.console import Console
 from torch import nn
@@ -34,6 +32,7 @@ from cod_core.engine.checkpoint import (
     rank_rng,
     read_checkpoint,
     restore_rng,
+    seed_everything,
     write_checkpoint,
 )
 from cod_core.engine.class_balance import frame_class_sets
@@ -78,13 +77,6 @@ class TrainResult:
     interrupted: bool = False
     #: one line per ``model.init`` spec: what was loaded, and every exception
     init_summaries: list[str] = field(default_factory=list)
-
-
-def seed_everything(seed: int) -> None:
-    """Seed Python, numpy and torch (CPU and CUDA)."""
-    random.seed(seed)
-    np.random.seed(seed % 2**32)
-    torch.manual_seed(seed)
 
 
 class _LossForward(nn.Module):
@@ -338,7 +330,7 @@ def train(
     for report in run.init_reports:
         run.log.write({"type": "init", "target": report.target, "path": report.path,
                        "complete": report.complete, "summary": report.summary()})  # fmt: skip
-        if progress and context.is_main:
+        if context.is_main:  # also without a progress bar: what was loaded is no detail
             Console(stderr=True).print(report.summary(), highlight=False)
     stop = StopRequest()
     interrupted = False
@@ -359,6 +351,7 @@ def train(
                 seed=int(config["seed"]) + run.epoch,
             )
             run.model.train()
+            midway = False
             rate = FrameRate(step=run.step, frames_per_step=run.batch_size * context.world)
             for batch in stop.guard(batches(loader)):
                 loss, parts = run.train_step(batch)
@@ -379,6 +372,7 @@ def train(
                     interrupted = True
                     break
                 if run.step >= run.total_steps:
+                    midway = run.epoch_step < run.steps_per_epoch
                     break
             if not interrupted and any_rank(context, stop.requested is not None):
                 interrupted = True  # the loader ended because of the signal
@@ -387,8 +381,8 @@ def train(
                                "reason": stop.requested or "stop_at_step"})  # fmt: skip
                 run.save()
                 break
-            run.epoch += 1
-            run.epoch_step = 0
+            if not midway:  # an epoch that max_steps ended midway stays open for a resume
+                run.epoch, run.epoch_step = run.epoch + 1, 0  # with more steps
             last = run.epoch >= run.epochs or run.step >= run.total_steps
             if _due(config["eval"]["every_epochs"], run.epoch, last):
                 run.evaluate()

@@ -72,8 +72,9 @@ def apply_init_specs(model: nn.Module, specs: Sequence[str]) -> list[LoadReport]
 
     Raises:
         WeightsError: a bad spec, a role given twice, a role the model has no part for
-            (``image=`` for a bare 3D detector, ``lidar=`` for an image detector), or any
-            load error of :func:`~cod_core.weights.load_upstream_weights`.
+            (``image=`` for a bare 3D detector, ``lidar=`` for an image detector), a
+            checkpoint of which no tensor loads, or any load error of
+            :func:`~cod_core.weights.load_upstream_weights`.
     """
     parsed = [parse_init_spec(s) for s in specs]
     roles = [p.role for p in parsed]
@@ -86,12 +87,20 @@ def apply_init_specs(model: nn.Module, specs: Sequence[str]) -> list[LoadReport]
             raise WeightsError(f"--init image=: the model ({kind}) has no image branch")
         if spec.role == "lidar" and not _has_detector3d(model):
             raise WeightsError(f"--init lidar=: the model ({kind}) has no LiDAR detector")
-    return [
-        load_upstream_weights(
+    reports = []
+    for spec in parsed:
+        report = load_upstream_weights(
             model, spec.path, source=_SOURCES[spec.role], spconv_layout=spec.spconv_layout
         )
-        for spec in parsed
-    ]
+        if not report.loaded:  # the run would train from scratch, saying so only in its log
+            total = len(report.missing) + len(report.reinitialized) + len(report.shape_mismatched)
+            raise WeightsError(
+                f"--init {spec.role}={spec.path}: none of the {total} tensors of {report.target}"
+                f" loaded ({report.checkpoint_kind}; {len(report.unexpected)} of its keys map to"
+                " nothing here): is it a checkpoint of this model?"
+            )
+        reports.append(report)
+    return reports
 
 
 def merge_model_overrides(
