@@ -171,3 +171,21 @@ def test_plugin_command_appears_in_help(cod_plugin) -> None:
     assert result.exit_code == 0 and "hello from a plugin" in result.output
     assert "hello-plugin" in CliRunner().invoke(fresh, ["--help"]).output
     assert "hello-plugin" not in cli.commands
+
+
+def test_with_autoload_off_unknown_names_say_why(monkeypatch) -> None:
+    """``COD_DISABLE_PLUGIN_AUTOLOAD=1`` also drops the built-in detectors, datasets and
+    commands; before, ``cod eval`` said only "No such command" and ``cod train`` "registered
+    detectors: (none registered)"."""
+    import subprocess
+
+    from cod_core.errors import UnknownPluginError
+
+    monkeypatch.setenv("COD_DISABLE_PLUGIN_AUTOLOAD", "1")
+    assert "COD_DISABLE_PLUGIN_AUTOLOAD is set" in str(UnknownPluginError("detector", "x", []))
+    cod = str(Path(sys.executable).parent / "cod")
+    result = subprocess.run([cod, "eval", "a", "b"], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and "No such command 'eval'" in result.stderr
+    assert "COD_DISABLE_PLUGIN_AUTOLOAD is set" in result.stderr
+    monkeypatch.delenv("COD_DISABLE_PLUGIN_AUTOLOAD")
+    assert "COD_DISABLE_PLUGIN_AUTOLOAD" not in str(UnknownPluginError("detector", "x", []))

@@ -6,7 +6,19 @@ line) and what is wrong, in one line.
 
 from __future__ import annotations
 
+import os
 from os import PathLike
+
+#: said where a name is unknown because entry points were not loaded
+AUTOLOAD_OFF_NOTE = (
+    "COD_DISABLE_PLUGIN_AUTOLOAD is set, so no installed plugin is loaded, not even the built-in"
+    " detectors, datasets and commands; COD_PLUGINS=module,... loads named ones"
+)
+
+
+def autoload_off_note() -> str:
+    """`` (<AUTOLOAD_OFF_NOTE>)`` when plugin autoloading is switched off, else ``""``."""
+    return f" ({AUTOLOAD_OFF_NOTE})" if os.environ.get("COD_DISABLE_PLUGIN_AUTOLOAD") else ""
 
 
 class CodInputError(ValueError):
@@ -23,7 +35,8 @@ class UnknownPluginError(KeyError):
     def __init__(self, kind: str, name: str, known: list[str]) -> None:
         self.kind, self.name, self.known = kind, name, known
         listing = ", ".join(sorted(known)) if known else "(none registered)"
-        super().__init__(f"unknown {kind} {name!r}; registered {kind}s: {listing}")
+        message = f"unknown {kind} {name!r}; registered {kind}s: {listing}"
+        super().__init__(message + autoload_off_note())
 
     def __str__(self) -> str:  # KeyError would quote the message
         return str(self.args[0])

@@ -18,6 +18,7 @@ from cod_core.cli.bench import make_bench_group
 from cod_core.cli.predict import predict_command
 from cod_core.cli.run import run
 from cod_core.cli.train import train_command
+from cod_core.errors import autoload_off_note
 from cod_core.plugins import list_datasets, list_detectors, registry
 from cod_core.plugins.manager import BUILTIN_DISTRIBUTIONS
 
@@ -53,6 +54,15 @@ class PluginCommandGroup(click.Group):
     def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
         self._add_plugin_commands()
         return super().get_command(ctx, cmd_name)
+
+    def resolve_command(self, ctx: click.Context, args: list[str]):  # type: ignore[override]
+        try:
+            return super().resolve_command(ctx, args)
+        except click.UsageError as err:
+            note = autoload_off_note()
+            if note and "No such command" in err.message:
+                err.message += note
+            raise
 
 
 def _print_version(ctx: click.Context, _param: click.Parameter, value: bool) -> None:
@@ -90,6 +100,8 @@ def _print_listing(title: str, rows: list[dict[str, str | list[str]]], as_json: 
     for row in rows:
         table.add_row(*(", ".join(v) if isinstance(v, list) else v for v in row.values()))
     Console().print(table)
+    if not rows:
+        click.echo(f"none registered{autoload_off_note()}", err=True)
 
 
 @click.command("detectors")
