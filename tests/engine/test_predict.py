@@ -156,6 +156,10 @@ def test_a_folder_that_no_prediction_wrote_is_refused_and_kept(checkpoints, synt
 def test_bad_inputs_are_one_line(checkpoints, synthetic_root, tmp_path):
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(checkpoints["lidar"].read_bytes()[:1000])
+    text_file = tmp_path / "text.pt"
+    text_file.write_text("hello\n")
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
     empty_root = tmp_path / "empty"
     (empty_root / "ImageSets").mkdir(parents=True)
     (empty_root / "ImageSets" / "test.txt").write_text("000000\n")  # neither train nor val
@@ -166,14 +170,21 @@ def test_bad_inputs_are_one_line(checkpoints, synthetic_root, tmp_path):
         "missing checkpoint": (["predict", "--checkpoint", str(tmp_path / "nope.pt"),
                                 "--out", out], "checkpoint not found"),
         "corrupt checkpoint": (["predict", "--checkpoint", str(corrupt), "--out", out],
-                               "corrupt or truncated"),
+                               "corrupt, truncated, or no torch file): PytorchStreamReader failed "
+                               "reading zip archive: failed finding central directory"),
+        "text file as checkpoint": (["predict", "--checkpoint", str(text_file), "--out", out],
+                                    "no torch file): KeyError '101'"),
+        "image checkpoint without matching": (["predict", "--checkpoint", lidar, "--method",
+                                               "projection", "--image-checkpoint", image,
+                                               "--out", out], "for --method matching only"),
         "unknown method": (["predict", "--checkpoint", lidar, "--method", "fusion", "--out", out],
                            "unknown method 'fusion'"),
         "cod method on a lidar checkpoint": (["predict", "--checkpoint", lidar, "--out", out],
                                              "method cod needs a cod checkpoint"),
         "image checkpoint of another kind": (["predict", "--checkpoint", lidar, "--method",
                                               "matching", "--image-checkpoint", lidar,
-                                              "--out", out], "needs an image (RT-DETR)"),
+                                              "--out", out],
+                                             f"{lidar}: method matching needs an image (RT-DETR)"),
         "lidar method on an image checkpoint": (["predict", "--checkpoint", image, "--method",
                                                  "projection", "--out", out], "needs a 3D detector"),
         "data root without the split": (["predict", "--checkpoint", lidar, "--method",
@@ -192,6 +203,9 @@ def test_bad_inputs_are_one_line(checkpoints, synthetic_root, tmp_path):
         "train data root without the split": (["train", "--lidar-only", "--data-root",
                                                str(empty_root), "--dataset", "kitti",
                                                "--out", out], "no split 'train'"),
+        "train --out at a file": (["train", "--lidar-only", "--data-root", str(synthetic_root),
+                                   *frames, "--out", str(a_file)],
+                                  f"{a_file}: is not a folder (a training's run folder is one)"),
     }  # fmt: skip
     if not torch.cuda.is_available():
         cases["--device cuda without a GPU"] = (

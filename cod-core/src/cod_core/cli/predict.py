@@ -57,6 +57,9 @@ def predict_command(checkpoint, method, image_checkpoint, dataset, data_root, sp
     """Run a checkpoint on a split and write KITTI result files for cod-eval."""
     if calib_noise and calib_noise_preset:
         fail("give --calib-noise or --calib-noise-preset, not both")
+    if image_checkpoint and method != "matching":  # before, it was read for nothing
+        fail(f"--image-checkpoint is for --method matching only (the {method} method has no use "
+             "for a separate image detector)")  # fmt: skip
     from cod_core.engine import predict
 
     try:

@@ -126,6 +126,17 @@ def write_checkpoint(path: str | Path, state: Mapping[str, Any]) -> Path:
     return atomic_write_bytes(path, buffer.getvalue())
 
 
+def _cause(err: Exception) -> str:
+    """The first sentence of torch's error (a truncated zip: "... failed finding central
+    directory"), or its type and text where the text alone says nothing (a text file: KeyError
+    '101')."""
+    text = str(err).strip().splitlines()[0] if str(err).strip() else ""
+    first = text.split(". ")[0].rstrip(".")
+    if len(first) < 12:
+        return f"{type(err).__name__} {text!r}" if text else type(err).__name__
+    return first if len(first) <= 160 else first[:157] + "..."
+
+
 def read_checkpoint(path: str | Path) -> dict[str, Any]:
     """The checkpoint dict at ``path`` (on the CPU).
 
@@ -140,9 +151,9 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises many types for a damaged file
-        detail = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise CheckpointError(
-            f"not a readable checkpoint (corrupt or truncated?): {detail[:160]}", path=path
+            f"not a readable checkpoint (corrupt, truncated, or no torch file): {_cause(err)}",
+            path=path,
         ) from None
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError("not a COD checkpoint (written by cod train)", path=path)

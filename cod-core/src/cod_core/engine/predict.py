@@ -67,7 +67,9 @@ class MethodError(CodInputError):
     """A method that the given checkpoints cannot run."""
 
 
-def _check_method(method: str, kind: str, image_kind: str | None, checkpoint: Path) -> None:
+def _check_method(
+    method: str, kind: str, image_kind: str | None, checkpoint: Path, image_checkpoint: Any
+) -> None:
     if method not in METHODS:
         raise MethodError(f"unknown method {method!r}; methods: {', '.join(METHODS)}")
     if method == "cod" and kind != "cod":
@@ -81,7 +83,8 @@ def _check_method(method: str, kind: str, image_kind: str | None, checkpoint: Pa
                           path=checkpoint)  # fmt: skip
     if method == "matching" and image_kind != "image":
         what = "no --image-checkpoint" if image_kind is None else f"a {image_kind!r} checkpoint"
-        raise MethodError(f"method matching needs an image (RT-DETR) checkpoint, got {what}")
+        raise MethodError(f"method matching needs an image (RT-DETR) checkpoint, got {what}",
+                          path=image_checkpoint or checkpoint)  # fmt: skip
 
 
 class ImageDetectionCache:
@@ -312,7 +315,7 @@ def predict_methods(
                 path=image_checkpoint,
             )
     for method in methods:
-        _check_method(method, kind, image_kind, checkpoint)
+        _check_method(method, kind, image_kind, checkpoint, image_checkpoint)
     set_thread_pools(config["runtime"]["threads"])
     torch_device = inference_device(device or "auto")  # where it runs now, not where it trained
     model.to(torch_device)

@@ -312,6 +312,8 @@ def train(
             also ``out_dir`` holding a run already when not ``resume``.
     """
     out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise CodInputError("is not a folder (a training's run folder is one)", path=out_dir)
     last = out_dir / "checkpoints" / "last.pt"
     if not resume and last.exists():
         raise CodInputError("already holds a run (checkpoints/last.pt): resume it or use another "
@@ -339,11 +341,10 @@ def train(
         task = bar.add_task("train", total=run.total_steps, completed=run.step, info="")
         while run.epoch < run.epochs and run.step < run.total_steps and not interrupted:
             run.order.set_epoch(run.epoch, skip=run.epoch_step * run.batch_size)
-            loader_dataset = run.train_frames
-            if hasattr(loader_dataset, "set_epoch"):
-                loader_dataset.set_epoch(run.epoch)
+            if hasattr(run.train_frames, "set_epoch"):
+                run.train_frames.set_epoch(run.epoch)
             loader = frame_loader(
-                loader_dataset,
+                run.train_frames,
                 batch_size=run.batch_size,
                 input_size=input_size(run.model),
                 order=run.order,
