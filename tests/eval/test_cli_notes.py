@@ -140,3 +140,19 @@ def test_reports_are_written_with_open_permissions(tmp_path: Path) -> None:
     for path in written:
         assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask, path
     assert not list(out.rglob(".*.tmp"))
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [(["kitti", "--classes", ","], "--classes: ',' names nothing"),
+     (["kitti", "--metrics", " ,"], "--metrics: ' ,' names nothing"),
+     (["cp", "--iou-3d", "0"], "0.0 is not in the range 0<x<=1"),
+     (["cp", "--iou-2d", "0"], "0.0 is not in the range 0<x<=1")],
+)  # fmt: skip
+def test_options_that_name_nothing_or_pair_everything_are_refused(tmp_path, args, says) -> None:
+    """Before, ``--classes ,`` evaluated the default classes and an overlap of 0 paired boxes
+    that do not overlap at all."""
+    gt, res = _folders(tmp_path)
+    command, *options = args
+    result = CliRunner().invoke(main, [command, str(gt), str(res.parent), *options])
+    assert result.exit_code == 2 and says in result.output, result.output

@@ -33,14 +33,18 @@ PROGRESS_MIN_FRAMES = 1000  # show a progress bar from this many frames on
 HELP_OPTIONS = {"help_option_names": ["-h", "--help"]}
 
 
-def _split_list(values: tuple[str, ...], default: tuple[str, ...]) -> tuple[str, ...]:
+def _split_list(
+    values: tuple[str, ...], default: tuple[str, ...], *, option: str
+) -> tuple[str, ...]:
     items = [v.strip() for value in values for v in value.split(",") if v.strip()]
+    if values and not items:  # "--classes ," named nothing; the default would hide the slip
+        raise click.BadParameter(f"{','.join(values)!r} names nothing", param_hint=option)
     return tuple(items) if items else default
 
 
 def _classes(values: tuple[str, ...]) -> tuple[str, ...]:
     try:
-        return normalize_classes(_split_list(values, DEFAULT_CLASSES))
+        return normalize_classes(_split_list(values, DEFAULT_CLASSES, option="--classes"))
     except ValueError as err:
         raise click.BadParameter(str(err), param_hint="--classes") from None
 
@@ -144,7 +148,7 @@ def kitti_command(
     from cod_eval.evaluate import evaluate_kitti
     from cod_eval.report import kitti_tables, write_json, write_markdown
 
-    chosen = _split_list(metrics, METRICS)
+    chosen = _split_list(metrics, METRICS, option="--metrics")
     bad = [m for m in chosen if m not in METRICS]
     if bad:
         raise click.BadParameter(
@@ -189,8 +193,13 @@ def kitti_command(
 @_res_arg
 @_split_opt
 @_classes_opt
-@click.option("--iou-3d", type=click.FloatRange(0, 1), default=0.5, show_default=True)
-@click.option("--iou-2d", type=click.FloatRange(0, 1), default=0.5, show_default=True)
+# an overlap of 0 would pair boxes that do not overlap at all
+@click.option(
+    "--iou-3d", type=click.FloatRange(0, 1, min_open=True), default=0.5, show_default=True
+)
+@click.option(
+    "--iou-2d", type=click.FloatRange(0, 1, min_open=True), default=0.5, show_default=True
+)
 @click.option(
     "--score-threshold",
     type=float,
