@@ -198,3 +198,21 @@ def test_each_rank_resumes_its_own_random_states():
     assert rank_rng(checkpoint, rank=0, world=2) is states[0]
     assert rank_rng(checkpoint, rank=2, world=4) is states[0]  # another world size: rank 0's
     assert rank_rng({"rng": states[0]}, rank=1, world=2) is states[0]  # an older checkpoint
+
+
+def test_val_frames_that_are_train_frames_are_a_warning(run_config, synthetic_root, tmp_path):
+    """A root without split lists puts every frame in both splits: ``cod run`` refuses it,
+    ``cod train`` warns once (terminal and log) that its evaluations score training frames."""
+    import shutil
+
+    root = tmp_path / "root"
+    shutil.copytree(synthetic_root, root)
+    shutil.rmtree(root / "ImageSets")
+    config = run_config(f"data.root='{root}'", "optimization.max_steps=1", "eval.every_epochs=1")
+    train(config, out_dir=tmp_path / "run", progress=False)
+    warnings = _log(tmp_path / "run", "warning")
+    assert len(warnings) == 1
+    assert warnings[0]["message"].startswith("10 of the 10 val frames are train frames too")
+    held_out = run_config("optimization.max_steps=1", "eval.every_epochs=1")
+    train(held_out, out_dir=tmp_path / "held_out", progress=False)
+    assert _log(tmp_path / "held_out", "warning") == []

@@ -53,6 +53,7 @@ from cod_core.engine.evaluation import (
     check_metric_name,
     evaluate_model,
     metric_value,
+    not_held_out,
 )
 from cod_core.engine.mixed_precision_step import MixedPrecisionStep
 from cod_core.engine.models import build_model, input_size, model_identity
@@ -61,6 +62,7 @@ from cod_core.engine.progress import FrameRate, RunLog, progress_bar
 from cod_core.engine.signals import StopRequest
 from cod_core.engine.threads import set_thread_pools
 from cod_core.errors import CodInputError
+from cod_core.weights.init_specs import apply_run_init
 from cod_eval.atomic import atomic_write_text
 
 __all__ = ["TrainResult", "seed_everything", "train"]
@@ -112,7 +114,7 @@ class _Run:
         seed_everything(int(config["seed"]))
         model = build_model(config)  # first: a bad model config fails before any data work
         search = unused_parameter_search(runtime["find_unused_parameters"], model)  # checked too
-        self.init_reports = [] if resume else self._load_init_weights(model)
+        self.init_reports = [] if resume else apply_run_init(model, self.config)
         self.train_frames = self._dataset(config["data"]["train_split"], train=True)
         if runtime["sync_bn"] and context.distributed:
             if context.device.type != "cuda":
@@ -151,19 +153,6 @@ class _Run:
         self._val_frames = None
         #: (step, weights) of the last evaluated model (EMA and precise BN applied)
         self.inference: tuple[int, dict[str, torch.Tensor] | None] = (-1, None)
-
-    def _load_init_weights(self, model: nn.Module) -> list[Any]:
-        """``model.init`` upstream weights into ``model``; the options they need (RT-DETR's
-        upstream-compatible mode) go into the run config's ``model.overrides``."""
-        specs = list(self.config["model"]["init"])
-        if not specs:
-            return []
-        from cod_core.weights import apply_init_specs, merge_model_overrides
-
-        reports = apply_init_specs(model, specs)
-        model_table = self.config["model"]
-        model_table["overrides"] = merge_model_overrides(model_table["overrides"], reports)
-        return reports
 
     def _dataset(self, split: str, *, train: bool):
         """The split's dataset; rank 0 first (a synthetic set is generated on first use)."""
@@ -227,6 +216,12 @@ class _Run:
                     self.context.device)  # fmt: skip
 
     # ------------------------------------------------------------------ evaluation
+    def warn(self, message: str | None) -> None:
+        """A warning line on the terminal (rank 0) and in the run log; none for None."""
+        if message and self.context.is_main:
+            Console(stderr=True).print(f"Warning: {message}", highlight=False)
+            self.log.write({"type": "warning", "step": self.step, "message": message})
+
     def check_weights(self) -> None:
         models = [self.model] + ([] if self.ema is None else [self.ema.module])
         self.guard.weights(models, step=self.step, epoch=self.epoch)
@@ -235,6 +230,7 @@ class _Run:
         self.check_weights()
         if self._val_frames is None:
             self._val_frames = self._dataset(self.config["data"]["val_split"], train=False)
+            self.warn(not_held_out(self.train_frames, self._val_frames))
         model = self.ema.module if self.ema is not None else self.model
         with torch.random.fork_rng(devices=[]):
             model = with_precise_batchnorm(model, self.train_frames, batch_size=self.batch_size,

@@ -13,7 +13,13 @@ Key maps: :mod:`.rtdetr_keys` (RT-DETR R18/R34/R50-vd and the PResNet-vd ImageNe
 backbones) and ``cod_detectors.models.{pointpillars,second,pillarnet}_openpcdet_keys``.
 """
 
-from .init_specs import InitSpec, apply_init_specs, merge_model_overrides, parse_init_spec
+from .init_specs import (
+    InitSpec,
+    apply_init_specs,
+    apply_run_init,
+    merge_model_overrides,
+    parse_init_spec,
+)
 from .loader import load_upstream_weights
 from .report import LoadReport, ShapeMismatch, WeightsError
 from .rtdetr_compat import UPSTREAM_COMPAT_OPTIONS, set_rtdetr_upstream_compat
@@ -27,6 +33,7 @@ __all__ = [
     "ShapeMismatch",
     "WeightsError",
     "apply_init_specs",
+    "apply_run_init",
     "load_upstream_weights",
     "merge_model_overrides",
     "parse_init_spec",

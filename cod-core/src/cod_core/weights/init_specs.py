@@ -23,7 +23,13 @@ from .report import LoadReport, WeightsError
 from .spconv_layout import SPCONV_LAYOUTS
 from .targets import find_rtdetr
 
-__all__ = ["InitSpec", "apply_init_specs", "merge_model_overrides", "parse_init_spec"]
+__all__ = [
+    "InitSpec",
+    "apply_init_specs",
+    "apply_run_init",
+    "merge_model_overrides",
+    "parse_init_spec",
+]
 
 _SOURCES = {"image": "rtdetr", "lidar": "openpcdet"}
 
@@ -122,3 +128,16 @@ def merge_model_overrides(
     for report in reports:
         merged = merge(merged, report.model_overrides)
     return merged
+
+
+def apply_run_init(model: nn.Module, config: dict[str, Any]) -> list[LoadReport]:
+    """A run config's ``model.init`` specs loaded into ``model``; the options the weights need
+    (RT-DETR's upstream-compatible mode) are merged into ``config["model"]["overrides"]`` so
+    that a model rebuilt from the config computes the same."""
+    specs = list(config["model"]["init"])
+    if not specs:
+        return []
+    reports = apply_init_specs(model, specs)
+    table = config["model"]
+    table["overrides"] = merge_model_overrides(table["overrides"], reports)
+    return reports
