@@ -109,3 +109,19 @@ def test_all_ten_classes_without_merge(dair_samples):
 def test_missing_image_is_a_clear_error(dair_samples):
     with pytest.raises(CodInputError, match=r"image/001366\.jpg: image file not found"):
         DairV2XIDataset(dair_samples, "train")[0]
+
+
+def test_an_inverted_2d_box_is_an_error_naming_the_label_file(dair_samples, tmp_path):
+    """As cod-eval's readers refuse one in a KITTI file; before, it was read and failed later,
+    in prediction or evaluation, naming no file."""
+    objects = _json_objects(dair_samples)
+    box = objects[2]["2d_box"]
+    box["xmin"], box["xmax"] = box["xmax"], box["xmin"]
+    label = tmp_path / "label" / "virtuallidar" / "001366.json"
+    label.parent.mkdir(parents=True)
+    label.write_text(json.dumps(objects))
+    (tmp_path / "velodyne").mkdir()
+    (tmp_path / "velodyne" / "001366.pcd").symlink_to(dair_samples / "velodyne" / "001366.pcd")
+    dataset = DairV2XIDataset(tmp_path, "train", lidar_only=True)
+    with pytest.raises(CodInputError, match=r"001366\.json: object 2: inverted 2d_box"):
+        dataset[0]

@@ -176,3 +176,24 @@ def test_point_cloud_folder_as_root_hints_at_the_dataset_root(dair_copy):
     assert result.exit_code == 1, result.output
     assert result.output.strip().count("\n") == 0, result.output
     assert "holds point cloud files itself" in result.output
+
+
+def test_dair_with_split_lists_reads_only_the_split_frames_files(dair_copy):
+    """With split lists a test frame without its label does not stop the train split (before,
+    the folder check ran over every frame); a train frame's missing label still fails, naming
+    the file, when the frame loads."""
+    import os
+
+    (dair_copy / "data_info.json").unlink(missing_ok=True)
+    for path in list(dair_copy.rglob("000000.*")):  # frames 000001 and 000002: copies of it
+        for other in ("000001", "000002"):
+            shutil.copy(path, path.with_name(other + path.suffix))
+    ids = sorted(p.stem for p in (dair_copy / "velodyne").glob("*.pcd"))
+    assert len(ids) == 3
+    (dair_copy / "split_data.json").write_text(json.dumps({"train": ids[:-1], "test": ids[-1:]}))
+    os.remove(dair_copy / "label" / "virtuallidar" / f"{ids[-1]}.json")
+    assert DairV2XIDataset(dair_copy, "train", lidar_only=True).frame_ids == ids[:-1]
+    os.remove(dair_copy / "label" / "virtuallidar" / f"{ids[0]}.json")
+    dataset = DairV2XIDataset(dair_copy, "train", lidar_only=True)
+    with pytest.raises(CodInputError, match=rf"{ids[0]}\.json"):
+        dataset[0]

@@ -65,6 +65,7 @@ def test_overrides_parse_toml_values_and_check_types():
         # before, a duplicated class trained and then failed in the evaluation, saving nothing
         ("model.class_names=['Car','Car']", "names Car more than once"),
         ("model.class_names=['Car',' ']", "must be non-empty names"),
+        ("model.class_names=['Car','car']", "names Car, car more than once"),  # cod-eval's rule
         ("runtime.find_unused_parameters='yes'", "auto, on or off"),
     ],
 )

@@ -169,3 +169,18 @@ def test_a_tilted_camera_writes_boxes_in_the_gravity_aligned_frame():
     back = camera_to_lidar_boxes(objects.location, objects.dimensions, objects.rotation_y,
                                  box_calibration(tilted))  # fmt: skip
     np.testing.assert_allclose(back, np.asarray(frame.annotations.boxes3d, np.float64), atol=1e-4)
+
+
+def test_as_written_keeps_an_inverted_box_as_the_devkit_scores_it() -> None:
+    """cod-eval's file readers refuse an inverted 2D box in a user's file; our own in-memory
+    objects round-trip through the same text with it kept (a plugin dataset may hold one),
+    and score as the devkit would, never failing on a pseudo-path like ``<000007>``."""
+    from cod_eval import KittiObjects
+
+    box = np.array([[120.0, 50.0, 100.0, 90.0]])  # x1 > x2
+    objects = KittiObjects(frame_id="000007", names=np.array(["Car"]), truncation=np.zeros(1),
+                           occlusion=np.zeros(1, dtype=np.int64), alpha=np.zeros(1), bbox=box,
+                           dimensions=np.ones((1, 3)), location=np.array([[1.0, 1.0, 10.0]]),
+                           rotation_y=np.zeros(1))  # fmt: skip
+    again = as_written(objects)
+    np.testing.assert_allclose(again.bbox, box)

@@ -296,3 +296,29 @@ def test_cod_and_matching_cannot_share_a_pass(checkpoints, tmp_path):
             checkpoint=checkpoints["cod"], image_checkpoint=checkpoints["image"], progress=False,
             out_dirs={"cod": tmp_path / "c", "matching": tmp_path / "m"},
         )  # fmt: skip
+
+
+def test_a_first_publish_cut_short_leaves_a_folder_the_next_prediction_takes(
+    checkpoints, tmp_path, monkeypatch
+):
+    """Into a folder without results meta.json moves first: a publish that stops before its
+    folders moved leaves meta.json, so the folder is recognized as a prediction's (before,
+    data/ without meta.json would be refused as the user's)."""
+    out = tmp_path / "fresh"
+    real_rename = Path.rename
+    calls = []
+
+    def rename_once_then_fail(self, target):
+        calls.append(self.name)
+        if len(calls) == 2:  # data/ moved, label_2/ not yet
+            raise OSError("disk gone")
+        return real_rename(self, target)
+
+    monkeypatch.setattr(Path, "rename", rename_once_then_fail)
+    with pytest.raises(OSError, match="disk gone"):
+        predict(checkpoint=checkpoints["lidar"], out_dir=out, method="projection", progress=False)
+    monkeypatch.undo()
+    assert (out / "meta.json").is_file() and (out / "data").is_dir()
+    assert not (out / "label_2").exists()
+    predict(checkpoint=checkpoints["lidar"], out_dir=out, method="projection", progress=False)
+    assert sorted(p.stem for p in (out / "label_2").glob("*.txt")) == list(VAL_FRAMES)

@@ -4,12 +4,13 @@ run, checkpoint errors."""
 from __future__ import annotations
 
 import json
+import shutil
 
 import pytest
 import torch
 
 from cod_core.engine import CheckpointError, build_model, load_checkpoint, train
-from cod_core.engine.checkpoint import read_checkpoint
+from cod_core.engine.checkpoint import read_checkpoint, write_checkpoint
 from cod_core.engine.optim import LearningRateFactor, parameter_groups
 from cod_core.errors import CodInputError
 from cod_core.fusion import build_image_detector
@@ -121,6 +122,16 @@ def test_a_resume_with_more_max_steps_continues_the_epoch_that_max_steps_ended(
     a, b = read_checkpoint(full.last_checkpoint), read_checkpoint(resumed.last_checkpoint)
     for name, value in a["model"].items():
         torch.testing.assert_close(b["model"][name], value, rtol=0, atol=1e-6, msg=name)
+    # a checkpoint written before this rule closed the epoch (epoch 1, step 0 of it): a resume
+    # with more steps still trains them (from the next epoch's order, so not bit-equal)
+    old = tmp_path / "old"
+    shutil.copytree(tmp_path / "cut", old)
+    state = read_checkpoint(old / "checkpoints" / "last.pt")
+    state["step"], state["epoch"], state["epoch_step"] = 2, 1, 0
+    write_checkpoint(old / "checkpoints" / "last.pt", state)
+    again = train(run_config(*fixed, "optimization.max_steps=3"), out_dir=old, progress=False,
+                  resume=True)  # fmt: skip
+    assert again.steps == 3
 
 
 def test_resume_refuses_another_detector_and_damaged_files(run_config, tmp_path):
@@ -136,11 +147,11 @@ def test_resume_refuses_another_detector_and_damaged_files(run_config, tmp_path)
     last = tmp_path / "checkpoints" / "last.pt"
     data = last.read_bytes()
     last.write_bytes(data[: len(data) // 2])
-    with pytest.raises(CheckpointError, match="corrupt or truncated") as info:
+    with pytest.raises(CheckpointError, match="corrupt, truncated, or no torch file") as info:
         load_checkpoint(last)
     assert "\n" not in str(info.value) and str(last) in str(info.value)
     last.write_bytes(b"garbage")
-    with pytest.raises(CheckpointError, match="corrupt or truncated"):
+    with pytest.raises(CheckpointError, match="corrupt, truncated, or no torch file"):
         load_checkpoint(last)
     torch.save({"weights": 1}, last)
     with pytest.raises(CheckpointError, match="not a COD checkpoint"):
@@ -203,8 +214,6 @@ def test_each_rank_resumes_its_own_random_states():
 def test_val_frames_that_are_train_frames_are_a_warning(run_config, synthetic_root, tmp_path):
     """A root without split lists puts every frame in both splits: ``cod run`` refuses it,
     ``cod train`` warns once (terminal and log) that its evaluations score training frames."""
-    import shutil
-
     root = tmp_path / "root"
     shutil.copytree(synthetic_root, root)
     shutil.rmtree(root / "ImageSets")

@@ -86,7 +86,19 @@ def test_unknown_label_class_is_reported_like_a_result_class(tmp_path: Path) -> 
 
 def test_known_kitti_types_in_any_case_are_not_reported(tmp_path: Path) -> None:
     gt, res = _folders(tmp_path)
-    kinds = ["car", "CAR", "Van", "Truck", "Tram", "Misc", "DontCare", "Person_sitting"]
+    kinds = [
+        "car",
+        "CAR",
+        "Van",
+        "Truck",
+        "Tram",
+        "Misc",
+        "DontCare",
+        "Person_sitting",
+        "Trafficcone",
+        "Barrowlist",
+        "Bus",
+    ]  # DAIR-V2X-I's own types are expected too
     (res / "000000.txt").write_text("".join(RESULT.replace("Car", k, 1) + "\n" for k in kinds))
     (gt / "000001.txt").write_text("".join(LABEL.replace("Car", k, 1) + "\n" for k in kinds))
     result = evaluate_kitti(gt, res, metrics=["bbox"])

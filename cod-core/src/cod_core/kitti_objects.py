@@ -198,8 +198,8 @@ def as_written(objects: KittiObjects) -> KittiObjects:
     """``objects`` as they read back from the KITTI file cod-eval's writer makes of them
     (same decimals, same column values), so in-memory evaluation equals file evaluation."""
     kind = "result" if objects.score is not None else "label"
-    names, values = parse_kitti_text(
-        format_kitti_lines(objects), path=f"<{objects.frame_id}>", kind=kind
+    names, values = parse_kitti_text(  # our own text: an inverted box scores as the devkit's
+        format_kitti_lines(objects), path=f"<{objects.frame_id}>", kind=kind, allow_inverted=True
     )
     return KittiObjects.from_columns(
         objects.frame_id, np.array(names, dtype=str), values, kind=kind

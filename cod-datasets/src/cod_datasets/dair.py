@@ -123,8 +123,11 @@ class DairV2XIDataset(FrameSequence):
 
         Found in the folders: every id of ``velodyne/*.pcd``, ``label/virtuallidar/*.json``
         (but for ``test``), and unless ``lidar_only`` of ``image/*.jpg`` and both calibration
-        folders. A frame that lacks one of those files is an error naming it, never a frame
-        left out (as for KITTI: :func:`cod_datasets.kitti.read_split_ids`).
+        folders. Without split lists a frame that lacks one of those files is an error naming
+        it, never a frame left out (as for KITTI: :func:`cod_datasets.kitti.read_split_ids`);
+        with split lists (``split_data.json``, ``ImageSets/``) the frames are those with a
+        point cloud, and a listed frame's other files are read (or missed, naming the file)
+        when it loads: a test frame without a label does not stop the train split.
         """
         info_path = self.root / "data_info.json"
         if not os.path.lexists(info_path):
@@ -156,6 +159,11 @@ class DairV2XIDataset(FrameSequence):
                 hint or "neither data_info.json nor a velodyne folder", path=self.root
             )
         parts = {"point cloud": (velodyne, ".pcd")}
+        lists = os.path.lexists(self.root / "split_data.json") or os.path.lexists(
+            self.root / "ImageSets"
+        )
+        if lists:  # see _read_index
+            return frames_from_folders(parts, base=self.root)
         if self.split != "test":
             parts["label"] = (self.root / "label" / "virtuallidar", ".json")
         if not self.lidar_only:

@@ -149,6 +149,13 @@ def parse_dair_label(path: Path) -> list[dict[str, Any]]:
             }
         except (KeyError, TypeError) as exc:
             raise CodInputError(f"object {i} lacks key {exc}", path=path) from None
+        box = item["box2d"]
+        if box is not None and (box[0] > box[2] or box[1] > box[3]):  # as cod-eval's readers
+            raise CodInputError(
+                f"object {i}: inverted 2d_box (xmin={box[0]}, ymin={box[1]}, xmax={box[2]},"
+                f" ymax={box[3]}); a box needs xmin <= xmax and ymin <= ymax",
+                path=path,
+            )
         out.append(item)
     return out
 

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from typing import Literal
 
 __all__ = [
+    "DAIR_V2X_TYPES",
     "DEFAULT_CLASSES",
     "DIFFICULTIES",
     "KITTI_TYPES",
@@ -58,6 +59,10 @@ KITTI_TYPES: tuple[str, ...] = (
     "Misc",
     "DontCare",
 )
+# the object types of DAIR-V2X-I labels that are no KITTI type (its readers write them into
+# KITTI-format label files): not evaluated, as any type outside KITTI_TYPES, but expected, so
+# the folder loader does not report them as it reports a type it does not know (a typo)
+DAIR_V2X_TYPES: tuple[str, ...] = ("Bus", "Tricyclist", "Motorcyclist", "Barrowlist", "Trafficcone")
 # ground truth of the neighbour class is neither rewarded nor punished (devkit cleanData)
 NEIGHBOUR_CLASSES: dict[str, str] = {"Car": "Van", "Pedestrian": "Person_sitting"}
 

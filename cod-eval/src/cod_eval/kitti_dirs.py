@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cod_eval.kitti_classes import KITTI_TYPES
+from cod_eval.kitti_classes import DAIR_V2X_TYPES, KITTI_TYPES
 from cod_eval.kitti_columns import FileKind, KittiFormatError
 from cod_eval.kitti_objects import KittiObjects
 from cod_eval.kitti_reader import parse_kitti_files, read_text
@@ -199,13 +199,14 @@ def _objects(
 
 def _unknown_type_note(folder: Path, frames: Sequence[KittiObjects], role: str) -> str | None:
     """One message for the lines of ``frames`` whose type is no KITTI type, with each type's
-    line and file counts (the devkit matches them to no class and says nothing)."""
+    line and file counts (the devkit matches them to no class and says nothing); DAIR-V2X-I's
+    own types are expected and not reported."""
     names = [f.names for f in frames if len(f)]
     if not names:
         return None
     frame = np.repeat(np.arange(len(names)), [len(n) for n in names])
     uniq, inverse = np.unique(np.concatenate(names), return_inverse=True)
-    known = {t.lower() for t in KITTI_TYPES}
+    known = {t.lower() for t in (*KITTI_TYPES, *DAIR_V2X_TYPES)}
     found = []  # (lines, name, files), most lines first
     for k, name in enumerate(uniq.tolist()):
         if name.lower() not in known:

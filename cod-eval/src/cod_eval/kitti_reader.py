@@ -136,9 +136,11 @@ def _locate_bad_number(path: str, numbers: list[str], line_nos: list[int]) -> Ki
     return KittiFormatError("could not parse numbers", path=path)  # pragma: no cover
 
 
-def _validate_values(values: np.ndarray, *, path: str, line_nos: Sequence[int]) -> None:
+def _validate_values(
+    values: np.ndarray, *, path: str, line_nos: Sequence[int], allow_inverted: bool = False
+) -> None:
     """Reject values that are not finite as float32, negative sizes but ``-1 -1 -1``, and
-    inverted 2D boxes."""
+    (unless ``allow_inverted``) inverted 2D boxes."""
     finite = finite_as_float32(values)
     if not finite.all():
         row, col = np.argwhere(~finite)[0]
@@ -161,7 +163,7 @@ def _validate_values(values: np.ndarray, *, path: str, line_nos: Sequence[int]) 
             line=line_nos[row],
         )
     inverted = inverted_box_rows(values[:, 3:7])
-    if inverted.any():  # the devkit scores it as zero overlap; see inverted_box_rows
+    if inverted.any() and not allow_inverted:  # the devkit scores it as zero overlap
         row = int(np.argmax(inverted))
         x1, y1, x2, y2 = (describe_value(v) for v in values[row, 3:7])
         which = f"x1={x1} > x2={x2}" if values[row, 3] > values[row, 5] else f"y1={y1} > y2={y2}"
@@ -172,7 +174,9 @@ def _validate_values(values: np.ndarray, *, path: str, line_nos: Sequence[int]) 
         )
 
 
-def parse_kitti_text(text: str, *, path: str, kind: FileKind) -> tuple[list[str], np.ndarray]:
+def parse_kitti_text(
+    text: str, *, path: str, kind: FileKind, allow_inverted: bool = False
+) -> tuple[list[str], np.ndarray]:
     """Parse the text of one KITTI file.
 
     Returns the class names and an ``(N, C - 1)`` float64 array of the numeric columns
@@ -180,7 +184,9 @@ def parse_kitti_text(text: str, *, path: str, kind: FileKind) -> tuple[list[str]
     is dropped. Raises :class:`KittiFormatError` (naming ``path`` and the 1-based line
     number) for a wrong column count, a non-numeric field, a value not finite as float32,
     a negative box size (the KITTI "not given" size ``-1 -1 -1`` is accepted) or an
-    inverted 2D box (``x1 > x2`` or ``y1 > y2``).
+    inverted 2D box (``x1 > x2`` or ``y1 > y2``; ``allow_inverted`` keeps it, for text that
+    no user wrote: in-memory objects keep the devkit's behaviour, see
+    :func:`~cod_eval.kitti_columns.inverted_box_rows`).
     """
     ncols = NUM_COLUMNS[kind]
     names, numbers, line_nos = _tokenize(text.removeprefix("\ufeff"), path=path, kind=kind)
@@ -190,7 +196,7 @@ def parse_kitti_text(text: str, *, path: str, kind: FileKind) -> tuple[list[str]
         values = np.array(numbers, dtype=np.float64).reshape(len(names), ncols - 1)
     except ValueError:
         raise _locate_bad_number(path, numbers, line_nos) from None
-    _validate_values(values, path=path, line_nos=line_nos)
+    _validate_values(values, path=path, line_nos=line_nos, allow_inverted=allow_inverted)
     return names, values
 
 

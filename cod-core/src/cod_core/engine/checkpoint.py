@@ -130,7 +130,10 @@ def _cause(err: Exception) -> str:
     """The first sentence of torch's error (a truncated zip: "... failed finding central
     directory"), or its type and text where the text alone says nothing (a text file: KeyError
     '101')."""
-    text = str(err).strip().splitlines()[0] if str(err).strip() else ""
+    lines = str(err).strip().splitlines()
+    # torch's weights-only refusal names its cause on a later line
+    cause = [line.strip() for line in lines if line.strip().startswith("WeightsUnpickler error")]
+    text = (cause or lines or [""])[0]
     first = text.split(". ")[0].rstrip(".")
     if len(first) < 12:
         return f"{type(err).__name__} {text!r}" if text else type(err).__name__

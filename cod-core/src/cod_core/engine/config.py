@@ -203,7 +203,8 @@ def _check_ranges(config: Mapping) -> None:
         raise ConfigError("model.class_names must name at least one class")
     if any(not isinstance(n, str) or not n.strip() for n in names):
         raise ConfigError(f"model.class_names must be non-empty names, got {names}")
-    twice = sorted({n for n in names if names.count(n) > 1})
+    folded = [n.casefold() for n in names]  # cod-eval compares classes without case
+    twice = sorted({n for n, f in zip(names, folded) if folded.count(f) > 1})
     if twice:
         raise ConfigError(f"model.class_names names {', '.join(twice)} more than once: {names}")
     if config["runtime"]["find_unused_parameters"] not in ("auto", "on", "off"):

@@ -212,6 +212,8 @@ class _Run:
         self.precision.load_state_dict(state.get("scaler"))
         self.epoch, self.epoch_step, self.step = state["epoch"], state["epoch_step"], state["step"]
         self.best = state.get("best")
+        if self.step < self.total_steps:  # a checkpoint of before, whose max_steps end closed
+            self.epochs = max(self.epochs, self.epoch + 1)  # its epoch: more steps go on
         restore_rng(rank_rng(state, rank=self.context.rank, world=self.context.world),
                     self.context.device)  # fmt: skip
 
@@ -219,7 +221,7 @@ class _Run:
     def warn(self, message: str | None) -> None:
         """A warning line on the terminal (rank 0) and in the run log; none for None."""
         if message and self.context.is_main:
-            Console(stderr=True).print(f"Warning: {message}", highlight=False)
+            Console(stderr=True).print(f"Warning: {message}", highlight=False, soft_wrap=True)
             self.log.write({"type": "warning", "step": self.step, "message": message})
 
     def check_weights(self) -> None:
@@ -230,7 +232,9 @@ class _Run:
         self.check_weights()
         if self._val_frames is None:
             self._val_frames = self._dataset(self.config["data"]["val_split"], train=False)
-            self.warn(not_held_out(self.train_frames, self._val_frames))
+            data = self.config["data"]  # the same split named twice is a choice (cod run's)
+            if data["val_split"] != data["train_split"]:
+                self.warn(not_held_out(self.train_frames, self._val_frames))
         model = self.ema.module if self.ema is not None else self.model
         with torch.random.fork_rng(devices=[]):
             model = with_precise_batchnorm(model, self.train_frames, batch_size=self.batch_size,
@@ -329,7 +333,7 @@ def train(
         run.log.write({"type": "init", "target": report.target, "path": report.path,
                        "complete": report.complete, "summary": report.summary()})  # fmt: skip
         if context.is_main:  # also without a progress bar: what was loaded is no detail
-            Console(stderr=True).print(report.summary(), highlight=False)
+            Console(stderr=True).print(report.summary(), highlight=False, soft_wrap=True)
     stop = StopRequest()
     interrupted = False
     log_every = runtime["log_every"]
