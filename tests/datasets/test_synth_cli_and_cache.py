@@ -136,12 +136,33 @@ def test_synthetic_dataset_dair_defaults_to_half_resolution(tmp_path):
 
 
 def test_synthetic_dataset_replaces_an_unfinished_set(tmp_path):
+    from cod_datasets.synthetic.writer import UNFINISHED_MARKER
+
     root = tmp_path / "s"
-    write_synthetic_dataset(out_dir=root, frames=3, seed=5, split={"train": 3})
-    (root / "synthetic_meta.json").unlink()  # as if the run had stopped before the end
+
+    def stop(*_args):
+        raise KeyboardInterrupt  # as Ctrl-C stops the writer before its meta file
+
+    with pytest.raises(KeyboardInterrupt):
+        write_synthetic_dataset(out_dir=root, frames=3, seed=5, split={"train": 3}, on_frame=stop)
+    assert (root / UNFINISHED_MARKER).exists() and not (root / "synthetic_meta.json").exists()
     ds = build_synthetic(root, "train", frames=1, seed=5, generate_split={"train": 1})
     assert ds.frame_ids == ["000000"]
     assert sorted(p.name for p in (root / "training/velodyne").iterdir()) == ["000000.bin"]
+    assert not (root / UNFINISHED_MARKER).exists()
+
+
+def test_synthetic_dataset_never_writes_into_a_folder_of_other_data(tmp_path, kitti_samples):
+    """A KITTI root given with the default synthetic dataset (a forgotten --dataset kitti):
+    before, its frames were replaced by synthetic ones."""
+    import shutil
+
+    root = tmp_path / "kitti"
+    shutil.copytree(kitti_samples, root)
+    before = {p: p.read_bytes() for p in root.rglob("*") if p.is_file()}
+    with pytest.raises(CodInputError, match=r"no synthetic set .*pass --dataset kitti"):
+        build_synthetic(root, "train", frames=1, seed=5, generate_split={"train": 1})
+    assert {p: p.read_bytes() for p in root.rglob("*") if p.is_file()} == before
 
 
 # ---------------------------------------------------------------------------- cod data synth

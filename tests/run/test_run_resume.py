@@ -88,3 +88,27 @@ def test_a_moved_run_folder_is_finished_from_another_directory(micro_run, tmp_pa
     printed = " ".join(second.output.split())
     assert "report: moved/report.md" in printed and "runs/first" not in printed
     assert "gallery: moved/gallery" in printed
+
+
+def test_without_resume_an_interrupted_training_starts_again(micro_run, tmp_path):
+    """Ctrl-C during a training, then the same command again: the training starts over, as the
+    message says (before, the engine refused its folder: "already holds a run")."""
+    from cod_core.benchmark.plan import RunSettings, make_plan
+    from cod_core.engine import train
+
+    out = tmp_path / "run"
+    plan = make_plan(RunSettings(detector="pointpillars", quick=True))
+    run = BenchmarkRun(plan=plan, root=out)
+    out.mkdir()
+    run.check_settings()
+    data = run.stage_data()
+    run.dir.mark_done("data", seconds=0.0, outputs=data)
+    config = run.training_config(plan.training("cod"), data)
+    stopped = train(config, out_dir=run.training_dir("cod"), progress=False, stop_at_step=1)
+    assert stopped.interrupted
+
+    result = micro_run("--detector", "pointpillars", "--out", str(out))
+    assert result.exit_code == 0, result.output
+    assert "an unfinished training is in" in " ".join(result.output.split())
+    steps = _log_steps(run.training_dir("cod") / "log.jsonl")
+    assert ("stopped", 1) not in steps and steps[0][1] >= 1  # a fresh log, no resumed part

@@ -9,6 +9,7 @@ side by side on a two-core CPU, one thread each.
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import MISSING, fields
@@ -170,6 +171,8 @@ class BenchmarkRun:
                 f"[yellow]{training.name}: an unfinished training is in {out_dir}; starting it "
                 "again (pass --resume to continue it)[/yellow]"
             )
+            # the run's own folder: before, the engine refused it ("already holds a run")
+            shutil.rmtree(out_dir)
         elif unfinished:
             self.console.print(f"{training.name}: continuing the interrupted training")
         job = Job(

@@ -30,11 +30,15 @@ def build_synthetic(
     generator option (format, frames, seed, split, layout and the other scene options, image
     scale) and the generator version. ``image_scale`` defaults to
     :data:`DEFAULT_DAIR_IMAGE_SCALE` for DAIR-V2X-I and 1 for KITTI. A folder without
-    ``synthetic_meta.json`` (written last) is an unfinished set: its dataset files are replaced.
+    ``synthetic_meta.json`` (written last) is written into when it is empty or an unfinished
+    set (it holds the writer's :data:`~cod_datasets.synthetic.writer.UNFINISHED_MARKER`); one
+    that holds anything else is refused, as it may be a user's dataset (a KITTI root given
+    with the default ``synthetic`` dataset was replaced by synthetic frames before).
 
     Raises:
         CodInputError: ``root`` holds a synthetic set made with other settings, or by another
-            version of the generator (the same seed now gives other files).
+            version of the generator (the same seed now gives other files), or files that are
+            no synthetic set.
     """
     from cod_datasets.synthetic.settings import GENERATOR_VERSION, synthetic_cache_key
     from cod_datasets.synthetic.writer import write_synthetic_dataset
@@ -75,6 +79,17 @@ def build_synthetic(
                 path=root,
             )
     else:
+        from cod_datasets.synthetic.writer import UNFINISHED_MARKER
+
+        entries = sorted(e.name for e in root.iterdir()) if root.is_dir() else []
+        if entries and UNFINISHED_MARKER not in entries:
+            raise CodInputError(
+                f"holds files ({', '.join(entries[:4])}{', ...' if len(entries) > 4 else ''})"
+                " but no synthetic set (no synthetic_meta.json); the synthetic dataset writes"
+                " its frames into its root, so it does not write here: for your own data pass"
+                " --dataset kitti (or dair-v2x-i), else use an empty folder",
+                path=root,
+            )
         write_synthetic_dataset(out_dir=root, overwrite=True, **generator)
     if format == "kitti":
         from cod_datasets.kitti import KittiDataset

@@ -15,6 +15,7 @@ import shutil
 from collections.abc import Callable, Mapping
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -33,6 +34,11 @@ from cod_datasets.synthetic.settings import (
     resolve_split,
     synthetic_cache_key,
 )
+
+#: Written into a folder before a set's first file and removed after its ``synthetic_meta.json``
+#: (written last): a folder holding it is an unfinished set, which the next use may replace;
+#: a folder holding dataset files without it or a meta file is not one (a real KITTI root).
+UNFINISHED_MARKER = ".synthetic-unfinished.tmp"
 
 #: What a dataset folder may hold besides a synthetic set's own files is nothing: ``overwrite``
 #: deletes only these entries, and refuses to touch a folder holding anything else.
@@ -171,6 +177,29 @@ def write_synthetic_dataset(
     )
     out = Path(out_dir)
     prepare_output_folder(out, overwrite=overwrite)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / UNFINISHED_MARKER).write_text("a synthetic set is being written here\n")
+    # an exception leaves the marker: the folder is an unfinished set, replaced on next use
+    written = _write_set(out, format=format, frames=frames, seed=seed, split=split, key=key,
+                         png_level=png_level, on_frame=on_frame, workers=workers,
+                         scene_options=scene_options)  # fmt: skip
+    (out / UNFINISHED_MARKER).unlink()
+    return written
+
+
+def _write_set(
+    out: Path,
+    *,
+    format: str,
+    frames: int,
+    seed: int,
+    split: Any,
+    key: str,
+    png_level: int,
+    on_frame: Any,
+    workers: int,
+    scene_options: dict[str, Any],
+) -> Path:
     splits = resolve_split(frames, split)
     if format == "dair-v2x-i":
         from cod_datasets.synthetic.dair_writer import write_dair_dataset
@@ -250,6 +279,7 @@ __all__ = [
     "DATASET_ENTRIES",
     "FORMATS",
     "GENERATOR_VERSION",
+    "UNFINISHED_MARKER",
     "frame_rng",
     "png_params",
     "prepare_output_folder",
