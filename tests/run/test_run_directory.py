@@ -89,3 +89,35 @@ def test_interrupted_generation_leaves_no_set(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         ensure_synthetic(options, root=tmp_path, on_frame=interrupt)
     assert list((tmp_path / "synthetic").iterdir()) == []
+
+
+def test_a_dataset_root_a_results_folder_or_a_file_is_no_run_folder(tmp_path, kitti_samples):
+    """``cod run --out`` at a dataset root wrote run.json, stages/ and train/ into it; a folder
+    under a file gave a traceback. Both are one line now, and nothing is written."""
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from cod_core.benchmark.run_directory import check_run_folder
+    from cod_core.errors import CodInputError
+
+    root = tmp_path / "kitti"
+    shutil.copytree(kitti_samples, root)
+    results = tmp_path / "results"
+    (results / "data").mkdir(parents=True)
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    for folder, says in ((root, "holds training"), (results, "holds data"),
+                         (a_file, "is not a folder")):  # fmt: skip
+        with pytest.raises(CodInputError, match=says):
+            check_run_folder(folder)
+    check_run_folder(tmp_path / "new")  # absent: fine
+    cod = str(Path(sys.executable).parent / "cod")
+    for out, says in ((root, f"error: {root}: holds training"),
+                      (a_file / "sub", f"error: {a_file / 'sub'}: Not a directory")):  # fmt: skip
+        result = subprocess.run([cod, "run", "--quick", "--out", str(out)], capture_output=True,
+                                text=True, timeout=300)  # fmt: skip
+        assert result.returncode == 1 and says in result.stderr, result.stderr[-2000:]
+        assert "Traceback" not in result.stderr
+    assert sorted(p.name for p in root.iterdir()) == ["training"]

@@ -22,6 +22,26 @@ from typing import Any
 
 STAGES: tuple[str, ...] = ("data", "train", "predict", "evaluate", "report")
 
+#: entries of a KITTI or DAIR-V2X-I root, or of a prediction folder: no run folder holds them
+_NOT_A_RUN = ("training", "testing", "ImageSets", "velodyne", "label_2", "image_2", "calib",
+              "data_info.json", "split_data.json", "data", "meta.json")  # fmt: skip
+
+
+def check_run_folder(out: Path) -> None:
+    """Refuse ``out`` as a run folder when it is a file, or holds a dataset's or a
+    prediction's entries (``--out`` at a dataset root wrote a run into it)."""
+    from cod_core.errors import CodInputError
+
+    if out.exists() and not out.is_dir():
+        raise CodInputError("is not a folder (a run folder is one)", path=out)
+    found = [name for name in _NOT_A_RUN if (out / name).exists()]
+    if found:
+        raise CodInputError(
+            f"holds {', '.join(found[:3])}: a dataset or results, not a run folder; use another"
+            " --out",
+            path=out,
+        )
+
 
 def atomic_write_bytes(path: Path, data: bytes) -> Path:
     """Write ``data`` to ``path`` through a temp file in the same folder and a rename."""

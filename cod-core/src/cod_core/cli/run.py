@@ -216,11 +216,13 @@ def run(
         class_balanced=class_balanced,
         train_crop=train_crop,
     )
+    from cod_core.benchmark.run_directory import check_run_folder
     from cod_core.benchmark.seed_summary import check_seed_layout, seed_folder, training_seeds
 
     seed_list = training_seeds(seed, seeds)
     per_detector = {}  # name -> [(run, outputs)] per seed
     try:
+        check_run_folder(base_out)
         # each detector's folder: its run, or its seeds' runs and their summary
         detector_outs = {n: base_out / n if detector == "all" else base_out for n in detectors}
         runs = []
@@ -283,6 +285,10 @@ def run(
             console.print(f"combined: {paths[0]}")
     except (CodInputError, JobFailedError) as exc:
         click.echo(f"error: {exc}", err=True)
+        sys.exit(1)
+    except OSError as exc:  # a folder that cannot be made (--out under a file, COD_CACHE)
+        where = f"{exc.filename}: " if exc.filename else ""
+        click.echo(f"error: {where}{exc.strerror or exc}", err=True)
         sys.exit(1)
     except KeyboardInterrupt:
         click.echo(
