@@ -28,6 +28,11 @@ PACKAGES = (
 )
 QUICK_BANNER = "QUICK RUN (--quick): a smoke look with a few frames and steps; these numbers are NOT the benchmark."
 
+UNTESTED_NOTE = (
+    "UNTESTED: the numbers a claim compares are all 0 (nothing detected, or no ground truth of "
+    "the class), so its rule holds or fails without telling anything; it is neither PASS nor FAIL."
+)
+
 
 def package_versions() -> dict[str, str]:
     """Versions of COD's packages and of its main dependencies, and of Python."""
@@ -56,7 +61,7 @@ def _seconds(value: float) -> str:
 
 
 def verdict_lines(verdicts: Sequence[Verdict]) -> list[str]:
-    return [f"[{v.label}] {v.kind}: {v.statement} — {v.numbers}" for v in verdicts]
+    return [f"[{v.label}] {v.kind}: {v.statement} — {v.shown_numbers}" for v in verdicts]
 
 
 def floor_hint(plan: RunPlan, verdicts: Sequence[Verdict], *, seeds: int = 1) -> str | None:
@@ -65,7 +70,7 @@ def floor_hint(plan: RunPlan, verdicts: Sequence[Verdict], *, seeds: int = 1) ->
     (``--seeds``). None when every floor held, or in a ``--quick`` run (not the benchmark).
     The epochs are named on the synthetic data only, whose train split the budget counts."""
     floors = [v for v in verdicts if v.kind == "floor"]
-    failed = [v for v in floors if not v.passed]
+    failed = [v for v in floors if v.failed]
     if not failed or plan.settings.quick:
         return None
     budget = plan.budget
@@ -86,7 +91,7 @@ def joint_3d_hint(plan: RunPlan, verdicts: Sequence[Verdict], *, seeds: int = 1)
     trainings that differ only in the crop of the points under calibration noise, whose gap one
     training seed moves by more than the allowance; with ``--train-crop given`` one detector, so
     the gap is the fused scores' own. None when the claim held or in a ``--quick`` run."""
-    failed = [v for v in verdicts if v.key == "joint_3d_gap" and not v.passed]
+    failed = [v for v in verdicts if v.key == "joint_3d_gap" and v.failed]
     if not failed or plan.settings.quick:
         return None
     if "lidar" not in {t.name for t in plan.trainings}:  # a detector with nothing to train
@@ -117,7 +122,9 @@ def verdict_hints(plan: RunPlan, verdicts: Sequence[Verdict], *, seeds: int = 1)
 
 def claims_markdown(plan: RunPlan, verdicts: Sequence[Verdict], *, seeds: int = 1) -> list[str]:
     """report.md's lines under "## Claims and floors": every verdict, then :func:`verdict_hints`."""
-    lines = [f"- **{v.label}** ({v.kind}) {v.statement}: {v.numbers}" for v in verdicts]
+    lines = [f"- **{v.label}** ({v.kind}) {v.statement}: {v.shown_numbers}" for v in verdicts]
+    if any(v.untested for v in verdicts):
+        lines += ["", UNTESTED_NOTE]
     for hint in verdict_hints(plan, verdicts, seeds=seeds):
         lines += ["", hint]
     return lines
@@ -139,8 +146,10 @@ def print_results(
     for table in tables:
         console.print(table.to_rich())
     for v, line in zip(verdicts, verdict_lines(verdicts)):
-        colour = "green" if v.passed else "red"
+        colour = "yellow" if v.untested else "green" if v.passed else "red"
         console.print(f"[{colour}]{line}[/{colour}]", highlight=False)
+    if any(v.untested for v in verdicts):
+        console.print(f"[yellow]{UNTESTED_NOTE}[/yellow]", highlight=False)
     for line in verdict_hints(plan, verdicts, seeds=seeds) if hint else []:
         console.print(f"[dim]{line}[/dim]", highlight=False)
 

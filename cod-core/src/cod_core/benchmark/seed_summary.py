@@ -37,6 +37,7 @@ from cod_core.benchmark.claims import (
     Verdict,
     car_3d_ap,
     car_bbox_ap,
+    has_ground_truth,
     run_verdicts,
 )
 from cod_core.benchmark.plan import CLASS_NAMES, recipe_line
@@ -116,7 +117,7 @@ def mean_scores(per_seed: Sequence[Scores]) -> dict[str, Any]:
 
 
 #: (label, getter) of one number a claim or floor reads
-ClaimNumber = tuple[str, Callable[[Scores], float]]
+ClaimNumber = tuple[str, Callable[[Scores], float | None]]
 
 
 def _bbox(prediction: str) -> Callable[[Scores], float]:
@@ -127,13 +128,25 @@ def _ap3d(prediction: str) -> Callable[[Scores], float]:
     return lambda s: car_3d_ap(s[prediction])
 
 
-def _cp(prediction: str, class_name: str) -> Callable[[Scores], float]:
-    return lambda s: cp_value(s[prediction], class_name)
+def _cp(prediction: str, class_name: str) -> Callable[[Scores], float | None]:
+    """CP of one class; None (n/a) where the class has no ground truth."""
+    return lambda s: (
+        cp_value(s[prediction], class_name) if has_ground_truth(s[prediction], class_name) else None
+    )
 
 
-def _minus(a: Callable[[Scores], float], b: Callable[[Scores], float], *, times: float = 1.0,
-           plus: float = 0.0) -> Callable[[Scores], float]:  # fmt: skip
-    return lambda s: a(s) - times * b(s) + plus
+def _minus(a: Callable[[Scores], float | None], b: Callable[[Scores], float | None], *,
+           times: float = 1.0, plus: float = 0.0) -> Callable[[Scores], float | None]:  # fmt: skip
+    """A claim's margin; None (n/a) where both numbers are 0: the claim is then UNTESTED
+    (nothing detected, or no ground truth), as :mod:`cod_core.benchmark.claims` judges it."""
+
+    def margin(s: Scores) -> float | None:
+        x, y = a(s), b(s)
+        if x is None or y is None or (x == 0 and y == 0):
+            return None
+        return x - times * y + plus
+
+    return margin
 
 
 def _floor(a: Callable[[Scores], float], floor: float) -> Callable[[Scores], float]:
@@ -189,8 +202,12 @@ def claim_numbers(dataset: str) -> list[ClaimNumber]:
     return out
 
 
-def spread(values: Sequence[float]) -> dict[str, float | None]:
-    """Mean, sample standard deviation (None for one value), min and max."""
+def spread(values: Sequence[float | None]) -> dict[str, float | None]:
+    """Mean, sample standard deviation (None for one value), min and max, over the values
+    that are not None (n/a: an untested margin, a class without ground truth)."""
+    values = [v for v in values if v is not None]
+    if not values:
+        return {"mean": None, "std": None, "min": None, "max": None}
     mean = math.fsum(values) / len(values)
     std = (
         math.sqrt(math.fsum((v - mean) ** 2 for v in values) / (len(values) - 1))
@@ -222,7 +239,9 @@ def spread_table(
         caption="percent, held-out validation frames; AP: moderate, R40; CP: IoU 0.5 in 3D and "
         "2D; mean: read from the mean scores as the claims read it; only the seed differs "
         "between columns (training and calibration-noise draws; same data, same frames); "
-        "std with n - 1",
+        "std with n - 1; a margin >= 0 holds; n/a: a class without ground truth, or a margin "
+        "whose two numbers are both 0 (nothing detected: the claim is UNTESTED there, and the "
+        "spread is over the other seeds)",
     )
 
 
@@ -256,13 +275,18 @@ def mean_verdicts(
     lookup = _by_key(per_seed)
     out = []
     for verdict in on_mean:
-        failing = [
-            s for s, v in zip(seeds, lookup) if not (verdict.key in v and v[verdict.key].passed)
+        untested = [
+            s for s, v in zip(seeds, lookup) if verdict.key in v and v[verdict.key].untested
         ]
-        held = len(seeds) - len(failing)
-        note = f"holds in {held} of {len(seeds)} seeds" + (
-            f" (fails in seed {', '.join(map(str, failing))})" if failing else ""
-        )
+        failing = [
+            s
+            for s, v in zip(seeds, lookup)
+            if not (verdict.key in v and (v[verdict.key].passed or v[verdict.key].untested))
+        ]
+        held = len(seeds) - len(failing) - len(untested)
+        why = [f"fails in seed {', '.join(map(str, failing))}"] if failing else []
+        why += [f"untested in seed {', '.join(map(str, untested))}"] if untested else []
+        note = f"holds in {held} of {len(seeds)} seeds" + (f" ({'; '.join(why)})" if why else "")
         out.append(
             replace(
                 verdict,

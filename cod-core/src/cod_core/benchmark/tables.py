@@ -14,6 +14,7 @@ from typing import Any
 
 from rich.table import Table
 
+from cod_core.benchmark.claims import has_ground_truth
 from cod_core.benchmark.plan import CLASS_NAMES, NOISE_SETTINGS, NOISE_TITLES, RunPlan
 from cod_core.benchmark.scoring import ap_value, cp_value
 from cod_eval.class_confusion import MISSED, OTHER
@@ -74,6 +75,59 @@ def fmt(value: float | None) -> str:
     return "n/a" if value is None else f"{value:.1f}"
 
 
+def without_ground_truth(scores: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The classes cod-eval counted no ground-truth object of, in any of ``scores``."""
+    return [c for c in CLASS_NAMES if any(not has_ground_truth(s, c) for s in scores)]
+
+
+def no_truth_note(classes: Sequence[str], mean: str | None = "mAP") -> str:
+    """The caption's words for :func:`without_ground_truth` (empty when none); ``mean``: the
+    column the classes are left out of."""
+    if not classes:
+        return ""
+    left_out = f", left out of the {mean}" if mean else ""
+    return (
+        f"; n/a: no ground-truth {' / '.join(classes)} objects in the validation frames (AP and "
+        f"CP undefined, cod-eval writes 0){left_out}"
+    )
+
+
+def class_ap(
+    scores: Mapping[str, Any],
+    group: str,
+    metric: str,
+    difficulty: str = "moderate",
+    *,
+    overlaps: str = "strict",
+) -> float | None:
+    """:func:`ap_value`, None (n/a) for a class without ground truth; ``"mAP"`` is then the
+    mean over the classes with ground truth (cod-eval's own mAP counts them as 0)."""
+    if group != "mAP":
+        if not has_ground_truth(scores, group):
+            return None
+        return ap_value(scores, group, metric, difficulty, overlaps=overlaps)
+    missing = without_ground_truth([scores])
+    if not missing:
+        return ap_value(scores, "mAP", metric, difficulty, overlaps=overlaps)
+    values = [
+        ap_value(scores, c, metric, difficulty, overlaps=overlaps)
+        for c in CLASS_NAMES
+        if c not in missing
+    ]
+    values = [v for v in values if v is not None]
+    return sum(values) / len(values) if values else None
+
+
+def class_cp(scores: Mapping[str, Any], class_name: str) -> float | None:
+    """CP of one class, None (n/a) where the class has no ground truth."""
+    return cp_value(scores, class_name) if has_ground_truth(scores, class_name) else None
+
+
+def _mean(values: Sequence[float | None]) -> float | None:
+    shown = [v for v in values if v is not None]
+    return sum(shown) / len(shown) if shown else None
+
+
 def _accuracy_table(
     key: str,
     title: str,
@@ -92,12 +146,13 @@ def _accuracy_table(
             (
                 label,
                 *(
-                    fmt(ap_value(scores, g, metric, d, overlaps=overlaps))
+                    fmt(class_ap(scores, g, metric, d, overlaps=overlaps))
                     for g in groups
                     for d in DIFFICULTIES
                 ),
             )
         )
+    caption += no_truth_note(without_ground_truth([scores for _label, scores in rows]))
     return TableData(
         key=key, title=title, columns=tuple(columns), rows=tuple(body), caption=caption
     )
@@ -160,24 +215,20 @@ def cp_table(plan: RunPlan, scores: Mapping[str, Mapping[str, Any]]) -> TableDat
     """CP per class (3D IoU 0.5, 2D IoU 0.5): matching vs COD under every noise setting."""
     columns = ("calibration", "method", *(SHORT_CLASS[c] for c in CLASS_NAMES), "mean")
     body = []
+    shown = []
     for noise in NOISE_SETTINGS:
         for prefix, label in cp_methods(plan):
             s = scores[f"{prefix}-{noise}"]
-            values = [cp_value(s, c) for c in CLASS_NAMES]
-            body.append(
-                (
-                    NOISE_TITLES[noise],
-                    label,
-                    *(fmt(v) for v in values),
-                    fmt(sum(values) / len(values)),
-                )
-            )
+            shown.append(s)
+            values = [class_cp(s, c) for c in CLASS_NAMES]
+            body.append((NOISE_TITLES[noise], label, *(fmt(v) for v in values), fmt(_mean(values))))
     return TableData(
         key="cp",
         title="Consistency Precision (paper Table V) — 3D IoU 0.5, 2D IoU 0.5",
         columns=columns,
         rows=tuple(body),
-        caption="percent of ground-truth objects found with a consistent 3D and 2D box",
+        caption="percent of ground-truth objects found with a consistent 3D and 2D box"
+        + no_truth_note(without_ground_truth(shown), "mean"),
     )
 
 
@@ -248,17 +299,20 @@ def noise_table(plan: RunPlan, scores: Mapping[str, Mapping[str, Any]]) -> Table
         methods.append(("cod_clean", "COD, trained without noise"))
     methods.append(("cod", "COD, trained with noise"))
     body = []
+    shown = []
     for noise in NOISE_SETTINGS:
         for prefix, label in methods:
             s = scores[f"{prefix}-{noise}"]
+            shown.append(s)
             body.append(
                 (
                     NOISE_TITLES[noise],
                     label,
-                    *(fmt(ap_value(s, c, "bbox")) for c in (*CLASS_NAMES, "mAP")),
+                    *(fmt(class_ap(s, c, "bbox")) for c in (*CLASS_NAMES, "mAP")),
                 )
             )
     caption = "Bbox AP R40, moderate, IoU Car 0.7 / Ped. Cyc. 0.5"
+    caption += no_truth_note(without_ground_truth(shown))
     if not plan.settings.ablation:
         caption += "; run with --ablation to add COD trained without noise"
     return TableData(
@@ -323,15 +377,20 @@ def combined_cp_table(per_detector: Mapping[str, Mapping[str, Mapping[str, Any]]
     for detector, scores in per_detector.items():
         for prefix, label in (("matching", "matching"), ("cod", "COD")):
             cells = [
-                fmt(cp_value(scores[f"{prefix}-{noise}"], c))
+                fmt(class_cp(scores[f"{prefix}-{noise}"], c))
                 for noise in ("none", "paper")
                 for c in CLASS_NAMES
             ]
             body.append((detector, label, *cells))
+    missing = without_ground_truth(
+        [scores[f"{p}-{n}"] for scores in per_detector.values() for p in ("matching", "cod")
+         for n in ("none", "paper")]
+    )  # fmt: skip
     return TableData(
         key="cp_all",
         title="Consistency Precision of every detector (paper Table V)",
         columns=tuple(columns),
         rows=tuple(body),
-        caption="clean: true calibration; noisy: paper noise. 3D IoU 0.5, 2D IoU 0.5",
+        caption="clean: true calibration; noisy: paper noise. 3D IoU 0.5, 2D IoU 0.5"
+        + no_truth_note(missing, None),
     )
