@@ -121,3 +121,29 @@ def test_a_dataset_root_a_results_folder_or_a_file_is_no_run_folder(tmp_path, ki
         assert result.returncode == 1 and says in result.stderr, result.stderr[-2000:]
         assert "Traceback" not in result.stderr
     assert sorted(p.name for p in root.iterdir()) == ["training"]
+
+
+def test_a_run_folder_is_not_finished_on_changed_split_lists(tmp_path, kitti_samples):
+    """``cod data split --force`` between two ``cod run`` with the same ``--out``: before, every
+    stage was skipped and the old report printed as current, although the new val split held
+    frames the models trained on."""
+    import shutil
+
+    from cod_core.benchmark.plan import RunSettings, make_plan
+    from cod_core.benchmark.stages import BenchmarkRun
+    from cod_core.errors import CodInputError
+
+    root = tmp_path / "kitti"
+    shutil.copytree(kitti_samples, root)
+    (root / "ImageSets").mkdir()
+    (root / "ImageSets" / "train.txt").write_text("000000\n000001\n000002\n000003\n")
+    (root / "ImageSets" / "val.txt").write_text("000004\n000005\n")
+    settings = RunSettings(detector="pointpillars", quick=True, dataset="kitti",
+                           data_root=str(root))  # fmt: skip
+    out = tmp_path / "run"
+    out.mkdir()
+    BenchmarkRun(plan=make_plan(settings), root=out).check_settings()
+    BenchmarkRun(plan=make_plan(settings), root=out).check_settings()  # unchanged: fine
+    (root / "ImageSets" / "val.txt").write_text("000001\n000005\n")
+    with pytest.raises(CodInputError, match="other split lists of --data-root"):
+        BenchmarkRun(plan=make_plan(settings), root=out).check_settings()

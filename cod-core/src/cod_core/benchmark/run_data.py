@@ -16,6 +16,19 @@ from cod_core.errors import CodInputError
 SPLIT_LISTS: tuple[str, ...] = ("split_data.json", "ImageSets/train.txt", "ImageSets/val.txt")
 
 
+def split_lists_digest(root: Path) -> str:
+    """A digest of the split lists ``root`` holds (their names and contents): a run records
+    it, so that a run folder is not finished on another split of the same root."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    for name in SPLIT_LISTS:
+        path = root / name
+        if path.is_file():
+            digest.update(name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]
+
+
 def check_held_out(train: Any, val: Any, *, root: Path) -> None:
     """Refuse a user dataset with an empty split, or whose ``val`` split shares frames with
     ``train``: the benchmark reports held-out numbers. A root without split lists puts every

@@ -22,7 +22,7 @@ from cod_core.benchmark import configs
 from cod_core.benchmark.plan import CLASS_NAMES, RunPlan, RunSettings, Training
 from cod_core.benchmark.processes import Job, run_jobs
 from cod_core.benchmark.progress import JobProgress, frame_progress
-from cod_core.benchmark.run_data import prepare_run_data
+from cod_core.benchmark.run_data import SPLIT_LISTS, prepare_run_data, split_lists_digest
 from cod_core.benchmark.run_directory import RunDirectory, atomic_write_json
 from cod_core.errors import CodInputError
 
@@ -71,6 +71,8 @@ class BenchmarkRun:
         """Record the plan in ``run.json``, or refuse a directory made with another plan."""
         path = self.root / "run.json"
         wanted = self.plan.to_dict()
+        if self.plan.settings.data_root is not None:
+            wanted["data_lists"] = split_lists_digest(Path(self.plan.settings.data_root))
         if path.is_file():
             try:
                 found = json.loads(path.read_text(encoding="utf-8"))
@@ -94,6 +96,14 @@ class BenchmarkRun:
                 raise SettingsMismatchError(
                     f"holds a run with another budget ({steps} steps per model, this version's "
                     f"default is {wanted['budget']['cod_steps']}); use another --out",
+                    path=path,
+                )
+            # a user root whose split lists changed (cod data split --force) since the run was
+            # made: its stages would score other frames with models trained on the old split
+            if "data_lists" in found and found["data_lists"] != wanted.get("data_lists"):
+                raise SettingsMismatchError(
+                    "was made with other split lists of --data-root (they changed since: "
+                    f"{', '.join(SPLIT_LISTS)}); use another --out",
                     path=path,
                 )
             # a run.json from before recipes existed was trained with the engine's defaults
