@@ -237,8 +237,19 @@ def test_show_finds_a_frame_by_its_number(shown_set, tmp_path, given):
 
 
 def test_show_unknown_frame_is_one_line(shown_set, tmp_path):
+    """With the default --split all the frame is looked for in every split list; before, the
+    message named split 'train' alone, as if it had been asked for."""
     result = _show(shown_set, "--frame", "17", "--out", str(tmp_path / "v.png"))
-    assert result.exit_code == 1 and "no frame '17'" in result.output
+    assert result.exit_code == 1 and "no frame '17' in any split list" in result.output
+    result = _show(shown_set, "--frame", "17", "--split", "val", "--out", str(tmp_path / "v.png"))
+    assert result.exit_code == 1 and "no frame '17' in split 'val'" in result.output
+
+
+def test_show_out_under_a_file_names_the_file(shown_set, tmp_path):
+    (tmp_path / "a_file").write_text("x")
+    result = _show(shown_set, "--frame", "1", "--out", str(tmp_path / "a_file" / "v.png"))
+    assert result.exit_code == 1, result.output
+    assert f"{tmp_path / 'a_file'} is a file, not a folder" in result.output
 
 
 @pytest.mark.parametrize("name", ["view.jpg", "view.JPEG"])

@@ -230,6 +230,7 @@ def _dataset_with_frame(
     from cod_datasets.fileio import read_id_list
 
     resolved = detect_format(root) if fmt == "auto" else fmt
+    asked = split
     if split == "all" and resolved == "kitti":
         found = "train"
         for name in ("trainval", "train", "val", "test"):
@@ -241,9 +242,9 @@ def _dataset_with_frame(
     dataset = open_dataset(root, split, resolved, lidar_only=lidar_only)
     matched = match_frame_id(frame_id, dataset.frame_ids)
     if matched is None:
-        raise CodInputError(
-            f"no frame {frame_id!r} in split {split!r} ({len(dataset)} frames)", path=root
-        )
+        where = (f"any split list (ImageSets/*.txt) or split 'train' ({len(dataset)} frames)"
+                 if asked != split else f"split {split!r} ({len(dataset)} frames)")  # fmt: skip
+        raise CodInputError(f"no frame {frame_id!r} in {where}", path=root)
     return dataset, matched
 
 

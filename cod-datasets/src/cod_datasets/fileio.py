@@ -126,6 +126,9 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes | memoryview | 
     """Write ``data`` (bytes or a contiguous array's buffer, written as is) to ``path`` through a
     temporary file in the same folder and ``os.replace``."""
     path = Path(path)
+    blocking = next((p for p in path.parents if p.exists() and not p.is_dir()), None)
+    if blocking is not None:  # mkdir would say only "File exists", naming the folder
+        raise CodInputError(f"cannot write here: {blocking} is a file, not a folder", path=path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:

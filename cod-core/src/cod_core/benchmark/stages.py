@@ -87,7 +87,8 @@ class BenchmarkRun:
                     k for k in wanted["settings"] if found_settings.get(k) != wanted["settings"][k]
                 )
                 raise SettingsMismatchError(
-                    f"holds a run with other settings ({', '.join(diff)} differ); use another --out",
+                    f"holds a run with other settings ({', '.join(diff)} "
+                    f"{'differs' if len(diff) == 1 else 'differ'}); use another --out",
                     path=path,
                 )
             if found.get("budget") != wanted["budget"]:

@@ -253,7 +253,7 @@ def prepare_output_folder(out: Path, *, overwrite: bool) -> None:
         raise CodInputError(
             f"output folder already holds {what} ({', '.join(e.name for e in entries[:4])}"
             f"{', ...' if len(entries) > 4 else ''}); choose an empty folder, or replace it "
-            "with --force (overwrite=True)",
+            "with --force (overwrite=True in Python)",
             path=out,
         )
     foreign = [
