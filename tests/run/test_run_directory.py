@@ -147,3 +147,43 @@ def test_a_run_folder_is_not_finished_on_changed_split_lists(tmp_path, kitti_sam
     (root / "ImageSets" / "val.txt").write_text("000001\n000005\n")
     with pytest.raises(CodInputError, match="other split lists of --data-root"):
         BenchmarkRun(plan=make_plan(settings), root=out).check_settings()
+
+
+def test_a_stage_and_a_training_count_the_time_of_their_interrupted_sessions(tmp_path, monkeypatch):
+    """A run interrupted, then resumed: before, the report gave the last session's time only
+    (a 40-step training of 25 s reported as 6 s)."""
+    import time
+    from types import SimpleNamespace
+
+    import cod_core.engine
+    from cod_core.benchmark.jobs import train_job
+    from cod_core.benchmark.plan import RunSettings, make_plan
+    from cod_core.benchmark.stages import BenchmarkRun
+
+    run = BenchmarkRun(plan=make_plan(RunSettings(detector="pointpillars", quick=True)),
+                       root=tmp_path / "run")  # fmt: skip
+    run.root.mkdir()
+
+    def interrupted():
+        time.sleep(0.2)
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run._stage("predict", interrupted)
+    run._stage("predict", lambda: {})
+    assert run.dir.read_marker("predict")["seconds"] >= 0.2
+
+    sessions = iter([True, False])  # the first session stops early, the second finishes
+
+    def fake_train(config, *, out_dir, resume, progress):
+        time.sleep(0.2)
+        return SimpleNamespace(interrupted=next(sessions), steps=2, last_checkpoint=out_dir,
+                               best_checkpoint=None)  # fmt: skip
+
+    monkeypatch.setattr(cod_core.engine, "train", fake_train)
+    out, done = tmp_path / "train", tmp_path / "done.json"
+    out.mkdir()
+    with pytest.raises(KeyboardInterrupt):
+        train_job(base="tiny", overrides=[], out_dir=str(out), resume=False, done_file=str(done))
+    train_job(base="tiny", overrides=[], out_dir=str(out), resume=True, done_file=str(done))
+    assert json.loads(done.read_text())["seconds"] >= 0.4

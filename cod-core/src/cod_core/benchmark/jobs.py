@@ -24,23 +24,29 @@ def train_job(
 
     # resolved here, by the engine code this process trains with
     config = load_run_config(base, overrides=overrides)
+    # seconds of the interrupted sessions this training resumes (its folder is new otherwise)
+    spent = Path(out_dir) / "interrupted_seconds.json"
+    earlier = float(json.loads(spent.read_text())["seconds"]) if resume and spent.is_file() else 0.0
     start = time.perf_counter()
     devices = int(config["runtime"]["devices"])
-    if devices > 1:
-        steps = _train_distributed(
-            config=config, out_dir=Path(out_dir), resume=resume, devices=devices
-        )
-        atomic_write_json(
-            Path(done_file), {"seconds": round(time.perf_counter() - start, 3), "steps": steps}
-        )
-        return
-    result = train(config, out_dir=Path(out_dir), resume=resume, progress=False)
-    if result.interrupted:
-        raise KeyboardInterrupt
+    try:
+        if devices > 1:
+            steps = _train_distributed(
+                config=config, out_dir=Path(out_dir), resume=resume, devices=devices
+            )
+            seconds = earlier + time.perf_counter() - start
+            atomic_write_json(Path(done_file), {"seconds": round(seconds, 3), "steps": steps})
+            return
+        result = train(config, out_dir=Path(out_dir), resume=resume, progress=False)
+        if result.interrupted:
+            raise KeyboardInterrupt
+    except KeyboardInterrupt:
+        atomic_write_json(spent, {"seconds": round(earlier + time.perf_counter() - start, 3)})
+        raise
     atomic_write_json(
         Path(done_file),
         {
-            "seconds": round(time.perf_counter() - start, 3),
+            "seconds": round(earlier + time.perf_counter() - start, 3),
             "steps": result.steps,
             "last_checkpoint": str(result.last_checkpoint),
             "best_checkpoint": None

@@ -122,6 +122,22 @@ class RunDirectory:
         atomic_write_json(self.marker_path(stage), marker)
         return marker
 
+    def earlier_seconds(self, stage: str) -> float:
+        """Seconds spent on ``stage`` in earlier sessions that were interrupted (see
+        :meth:`add_earlier_seconds`); 0 when none."""
+        try:
+            spent = json.loads((self.markers / f"{stage}.partial.json").read_text("utf-8"))
+            return float(spent["seconds"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return 0.0
+
+    def add_earlier_seconds(self, stage: str, seconds: float) -> None:
+        """Count ``seconds`` of an interrupted session of ``stage``: its marker, when it
+        finishes, holds the time of every session (before, a resumed stage reported its last
+        session's only)."""
+        total = self.earlier_seconds(stage) + float(seconds)
+        atomic_write_json(self.markers / f"{stage}.partial.json", {"seconds": round(total, 3)})
+
     def invalidate_from(self, stage: str) -> list[str]:
         """Remove the markers of ``stage`` and every later stage; returns the removed names."""
         removed = []

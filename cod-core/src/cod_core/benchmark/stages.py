@@ -12,26 +12,20 @@ import json
 import shutil
 import time
 from collections.abc import Callable
-from dataclasses import MISSING, fields
 from pathlib import Path
 from typing import Any
 
 from rich.console import Console
 
 from cod_core.benchmark import configs
-from cod_core.benchmark.plan import CLASS_NAMES, RunPlan, RunSettings, Training
+from cod_core.benchmark.plan import CLASS_NAMES, RunPlan, Training
 from cod_core.benchmark.processes import Job, run_jobs
 from cod_core.benchmark.progress import JobProgress, frame_progress
-from cod_core.benchmark.run_data import SPLIT_LISTS, prepare_run_data, split_lists_digest
+from cod_core.benchmark.run_data import prepare_run_data
 from cod_core.benchmark.run_directory import RunDirectory, atomic_write_json
-from cod_core.errors import CodInputError
+from cod_core.benchmark.run_record import SettingsMismatchError, check_run_record
 
 Log = Callable[[str], None]
-SETTING_DEFAULTS = {f.name: f.default for f in fields(RunSettings) if f.default is not MISSING}
-
-
-class SettingsMismatchError(CodInputError):
-    """``--out`` holds a run made with other settings."""
 
 
 def parallel_slots(plan: RunPlan) -> int:
@@ -69,54 +63,7 @@ class BenchmarkRun:
 
     def check_settings(self) -> None:
         """Record the plan in ``run.json``, or refuse a directory made with another plan."""
-        path = self.root / "run.json"
-        wanted = self.plan.to_dict()
-        if self.plan.settings.data_root is not None:
-            wanted["data_lists"] = split_lists_digest(Path(self.plan.settings.data_root))
-        if path.is_file():
-            try:
-                found = json.loads(path.read_text(encoding="utf-8"))
-            except ValueError:
-                raise SettingsMismatchError(
-                    "is not readable JSON; use another --out", path=path
-                ) from None
-            # a setting added after the run was made reads as its default (what the run used)
-            found_settings = {**SETTING_DEFAULTS, **found.get("settings", {})}
-            if found_settings != wanted["settings"]:
-                diff = sorted(
-                    k for k in wanted["settings"] if found_settings.get(k) != wanted["settings"][k]
-                )
-                raise SettingsMismatchError(
-                    f"holds a run with other settings ({', '.join(diff)} "
-                    f"{'differs' if len(diff) == 1 else 'differ'}); use another --out",
-                    path=path,
-                )
-            if found.get("budget") != wanted["budget"]:
-                # the same options, another default budget (e.g. a detector's TINY_EPOCHS)
-                steps = (found.get("budget") or {}).get("cod_steps", "?")
-                raise SettingsMismatchError(
-                    f"holds a run with another budget ({steps} steps per model, this version's "
-                    f"default is {wanted['budget']['cod_steps']}); use another --out",
-                    path=path,
-                )
-            # a user root whose split lists changed (cod data split --force) since the run was
-            # made: its stages would score other frames with models trained on the old split
-            if "data_lists" in found and found["data_lists"] != wanted.get("data_lists"):
-                raise SettingsMismatchError(
-                    "was made with other split lists of --data-root (they changed since: "
-                    f"{', '.join(SPLIT_LISTS)}); use another --out",
-                    path=path,
-                )
-            # a run.json from before recipes existed was trained with the engine's defaults
-            found_recipe = found.get("recipe", {})
-            if found_recipe != wanted["recipe"]:
-                raise SettingsMismatchError(
-                    f"holds a run trained with another recipe ({found_recipe or 'the engine defaults'}"
-                    f", not {wanted['recipe'] or 'the engine defaults'}); use another --out",
-                    path=path,
-                )
-            return
-        atomic_write_json(path, wanted)
+        check_run_record(self.root / "run.json", self.plan)
 
     def _stage(self, name: str, body: Callable[[], dict[str, Any]]) -> dict[str, Any]:
         marker = self.dir.read_marker(name)
@@ -128,12 +75,17 @@ class BenchmarkRun:
                 self.reported.add(name)
             return marker["outputs"]
         self.console.print(f"[bold]{name}[/bold] …")
-        start = time.perf_counter()
-        outputs = body()
+        start, earlier = time.perf_counter(), self.dir.earlier_seconds(name)
+        try:
+            outputs = body()
+        except BaseException:  # Ctrl-C, a failed job: the next session adds its own time
+            self.dir.add_earlier_seconds(name, time.perf_counter() - start)
+            raise
         seconds = time.perf_counter() - start
-        self.dir.mark_done(name, seconds=seconds, outputs=outputs)
+        self.dir.mark_done(name, seconds=earlier + seconds, outputs=outputs)
         self.reported.add(name)
-        self.console.print(f"{name}: finished in {seconds:.1f} s")
+        before = f" (and {earlier:.1f} s in interrupted sessions)" if earlier else ""
+        self.console.print(f"{name}: finished in {seconds:.1f} s{before}")
         return outputs
 
     def prepare(self) -> dict[str, Any]:
