@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import pytest
@@ -32,3 +33,19 @@ def synthetic_dair(tmp_path_factory: pytest.TempPathFactory) -> Path:
         seed=3,
         split={"train": 1},
     )
+
+
+@pytest.fixture
+def kitti_copy(synthetic_kitti: Path, tmp_path: Path) -> Path:
+    """A copy of :func:`synthetic_kitti` a test may change."""
+    root = tmp_path / "k"
+    shutil.copytree(synthetic_kitti, root)
+    return root
+
+
+@pytest.fixture
+def dair_copy(synthetic_dair: Path, tmp_path: Path) -> Path:
+    """A copy of :func:`synthetic_dair` a test may change."""
+    root = tmp_path / "d"
+    shutil.copytree(synthetic_dair, root)
+    return root

@@ -6,7 +6,6 @@ from __future__ import annotations
 import io
 import json
 import os
-import shutil
 from collections.abc import Callable
 from pathlib import Path
 
@@ -19,20 +18,6 @@ from cod_datasets.dair import DairV2XIDataset
 from cod_datasets.fileio import read_image_rgb
 from cod_datasets.kitti import KittiDataset
 from cod_datasets.pcd import read_pcd
-
-
-@pytest.fixture
-def kitti_copy(synthetic_kitti: Path, tmp_path: Path) -> Path:
-    root = tmp_path / "k"
-    shutil.copytree(synthetic_kitti, root)
-    return root
-
-
-@pytest.fixture
-def dair_copy(synthetic_dair: Path, tmp_path: Path) -> Path:
-    root = tmp_path / "d"
-    shutil.copytree(synthetic_dair, root)
-    return root
 
 
 def _make_directory(path: Path) -> None:

@@ -17,20 +17,6 @@ from cod_datasets.dair import DairV2XIDataset
 from cod_datasets.kitti import KittiDataset
 
 
-@pytest.fixture
-def kitti_copy(synthetic_kitti: Path, tmp_path: Path) -> Path:
-    root = tmp_path / "k"
-    shutil.copytree(synthetic_kitti, root)
-    return root
-
-
-@pytest.fixture
-def dair_copy(synthetic_dair: Path, tmp_path: Path) -> Path:
-    root = tmp_path / "d"
-    shutil.copytree(synthetic_dair, root)
-    return root
-
-
 def _one_line(exc: pytest.ExceptionInfo, path: Path, message: str) -> None:
     text = str(exc.value)
     assert "\n" not in text and str(path) in text and message in text, text

@@ -11,6 +11,22 @@ from cod_core.benchmark import configs as configs_module
 from cod_core.benchmark.stages import BenchmarkRun
 
 
+def _cod_training_stopped_after_one_step(out):
+    """A quick run folder whose data stage is done and whose COD training stopped after one
+    step, as Ctrl-C stops it; returns (the run, the training's result)."""
+    from cod_core.benchmark.plan import RunSettings, make_plan
+    from cod_core.engine import train
+
+    plan = make_plan(RunSettings(detector="pointpillars", quick=True))
+    run = BenchmarkRun(plan=plan, root=out)
+    out.mkdir()
+    run.check_settings()
+    data = run.stage_data()
+    run.dir.mark_done("data", seconds=0.0, outputs=data)
+    config = run.training_config(plan.training("cod"), data)
+    return run, train(config, out_dir=run.training_dir("cod"), progress=False, stop_at_step=1)
+
+
 def _log_steps(log):
     return [
         (r["type"], r["step"])
@@ -40,9 +56,6 @@ def test_interrupted_after_training_then_completed(micro_run, run_to_training, t
 def test_resume_continues_an_interrupted_training(micro_run, tmp_path, monkeypatch):
     """The COD training stops after one of its steps (as Ctrl-C stops it); ``--resume`` goes on
     from that checkpoint: the log has no second step 1, and the run completes."""
-    from cod_core.benchmark.plan import RunSettings, make_plan
-    from cod_core.engine import train
-
     original = configs_module.training_overrides
     monkeypatch.setattr(
         configs_module,
@@ -50,14 +63,7 @@ def test_resume_continues_an_interrupted_training(micro_run, tmp_path, monkeypat
         lambda **kw: [*original(**kw), "runtime.log_every=1", "optimization.max_steps=3"],
     )
     out = tmp_path / "run"
-    plan = make_plan(RunSettings(detector="pointpillars", quick=True))
-    run = BenchmarkRun(plan=plan, root=out)
-    out.mkdir()
-    run.check_settings()
-    data = run.stage_data()
-    run.dir.mark_done("data", seconds=0.0, outputs=data)
-    config = run.training_config(plan.training("cod"), data)
-    stopped = train(config, out_dir=run.training_dir("cod"), progress=False, stop_at_step=1)
+    run, stopped = _cod_training_stopped_after_one_step(out)
     assert stopped.interrupted and stopped.steps == 1
 
     result = micro_run("--detector", "pointpillars", "--out", str(out), "--resume")
@@ -93,18 +99,8 @@ def test_a_moved_run_folder_is_finished_from_another_directory(micro_run, tmp_pa
 def test_without_resume_an_interrupted_training_starts_again(micro_run, tmp_path):
     """Ctrl-C during a training, then the same command again: the training starts over, as the
     message says (before, the engine refused its folder: "already holds a run")."""
-    from cod_core.benchmark.plan import RunSettings, make_plan
-    from cod_core.engine import train
-
     out = tmp_path / "run"
-    plan = make_plan(RunSettings(detector="pointpillars", quick=True))
-    run = BenchmarkRun(plan=plan, root=out)
-    out.mkdir()
-    run.check_settings()
-    data = run.stage_data()
-    run.dir.mark_done("data", seconds=0.0, outputs=data)
-    config = run.training_config(plan.training("cod"), data)
-    stopped = train(config, out_dir=run.training_dir("cod"), progress=False, stop_at_step=1)
+    run, stopped = _cod_training_stopped_after_one_step(out)
     assert stopped.interrupted
 
     result = micro_run("--detector", "pointpillars", "--out", str(out))
