@@ -102,7 +102,10 @@ def test_micro_run_writes_every_artefact(micro_run, tmp_path):
         "floor_bbox",
         "floor_3d",
     ]
-    assert all(c["verdict"] in ("PASS", "FAIL") and c["numbers"] for c in claims)
+    assert all(c["verdict"] in ("PASS", "FAIL", "UNTESTED") and c["numbers"] for c in claims)
+    # a micro run may detect nothing: a claim on all-zero numbers says why it is untested
+    assert all(bool(c.get("untested")) == (c["verdict"] == "UNTESTED") for c in claims)
+    assert all(c["verdict"] != "UNTESTED" for c in claims if c["key"].startswith("floor"))
     assert set(report["timings_s"]) == {"data", "train", "predict", "evaluate"}
     assert set(report["training_timings_s"]) == {"cod", "image", "lidar"}
     assert report["versions"]["cod-core"]
@@ -121,11 +124,12 @@ def test_micro_run_writes_every_artefact(micro_run, tmp_path):
     for table in tables.values():
         assert table["title"] in markdown
     assert "NOT the benchmark" in markdown and "## Timings per stage" in markdown
-    assert markdown.count("**PASS**") + markdown.count("**FAIL**") == len(claims)
+    verdicts = ("**PASS**", "**FAIL**", "**UNTESTED**")
+    assert sum(markdown.count(v) for v in verdicts) == len(claims)
 
     for table in tables.values():
         assert table["title"].split(" — ")[0] in result.output
-    assert len(re.findall(r"\[(PASS|FAIL)\]", result.output)) == len(claims)
+    assert len(re.findall(r"\[(PASS|FAIL|UNTESTED)\]", result.output)) == len(claims)
     assert str(out / "report.md") in result.output
     assert "--seeds N judges them on the mean" in result.output  # one seed says what it is
 
