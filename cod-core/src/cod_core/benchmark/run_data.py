@@ -37,10 +37,9 @@ def check_held_out(train: Any, val: Any, *, root: Path) -> None:
     for name, split in (("train", train), ("val", val)):
         if len(split) == 0:
             raise CodInputError(f"the {name} split holds no frames", path=root)
-    train_ids, val_ids = getattr(train, "frame_ids", None), getattr(val, "frame_ids", None)
-    if train_ids is None or val_ids is None:
-        return
-    shared = set(map(str, train_ids)) & set(map(str, val_ids))
+    from cod_core.engine.evaluation import shared_frames
+
+    shared = shared_frames(train, val)
     if not shared:
         return
     overlap = (

@@ -34,20 +34,27 @@ __all__ = [
     "metrics_of",
     "not_held_out",
     "result_objects",
+    "shared_frames",
 ]
+
+
+def shared_frames(train: Any, val: Any) -> set[str] | None:
+    """The frame ids in both splits; None when a split does not name its frames (a plugin
+    dataset without ``frame_ids``)."""
+    train_ids, val_ids = getattr(train, "frame_ids", None), getattr(val, "frame_ids", None)
+    if train_ids is None or val_ids is None:
+        return None
+    return set(map(str, train_ids)) & set(map(str, val_ids))
 
 
 def not_held_out(train: Any, val: Any) -> str | None:
     """A warning when the ``val`` frames include ``train`` frames (split lists that overlap, or
     a root without split lists, which puts every frame in both), else None. ``cod run`` refuses
     such a root; ``cod train`` warns, as its evaluations then score frames it trains on."""
-    train_ids, val_ids = getattr(train, "frame_ids", None), getattr(val, "frame_ids", None)
-    if train_ids is None or val_ids is None:
-        return None
-    shared = set(map(str, train_ids)) & set(map(str, val_ids))
+    shared = shared_frames(train, val)
     if not shared:
         return None
-    return (f"{len(shared)} of the {len(val_ids)} val frames are train frames too (first: "
+    return (f"{len(shared)} of the {len(val)} val frames are train frames too (first: "
             f"{min(shared)}): the evaluations score frames the model trains on")  # fmt: skip
 
 
