@@ -183,3 +183,28 @@ def test_dair_with_split_lists_reads_only_the_split_frames_files(dair_copy):
     dataset = DairV2XIDataset(dair_copy, "train", lidar_only=True)
     with pytest.raises(CodInputError, match=rf"{ids[0]}\.json"):
         dataset[0]
+
+
+def test_dair_split_list_naming_a_frame_that_is_not_there_is_an_error(dair_copy):
+    """A listed frame without a point cloud (or data_info.json entry) is not left out silently:
+    its labels would leave the evaluation without a word."""
+    (dair_copy / "data_info.json").unlink(missing_ok=True)
+    ids = sorted(p.stem for p in (dair_copy / "velodyne").glob("*.pcd"))
+    split_json = dair_copy / "split_data.json"
+    split_json.write_text(json.dumps({"train": ids + ["999998", "999999"], "val": ids[:1]}))
+    with pytest.raises(CodInputError) as exc:
+        DairV2XIDataset(dair_copy, "train", lidar_only=True)
+    _one_line(
+        exc,
+        split_json,
+        f"split 'train' lists 2 of its {len(ids) + 2} frames that velodyne/ lacks "
+        "('999998', '999999'); list only the frames that are there",
+    )
+    assert DairV2XIDataset(dair_copy, "val", lidar_only=True).frame_ids == ids[:1]
+    split_json.unlink()
+    listing = dair_copy / "ImageSets" / "val.txt"
+    listing.parent.mkdir()
+    listing.write_text("".join(f"{i}\n" for i in ids[:1] + ["1", "2", "3", "4"]))
+    with pytest.raises(CodInputError) as exc:
+        DairV2XIDataset(dair_copy, "val", lidar_only=True)
+    _one_line(exc, listing, "lists 4 of its 5 frames that velodyne/ lacks ('1', '2', '3', ...)")

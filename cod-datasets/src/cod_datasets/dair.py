@@ -176,6 +176,13 @@ class DairV2XIDataset(FrameSequence):
         return ids
 
     def _split_ids(self, ids: list[str]) -> list[str]:
+        """The frames of the split list, in index order.
+
+        A listed frame that the index lacks (no point cloud, or no entry of ``data_info.json``)
+        is an error naming the list, as a listed KITTI frame without its files is: leaving it
+        out would take its labels out of an evaluation without a word. The official DAIR-V2X
+        tools skip such frames (a partial download); here the list must name the frames there.
+        """
         split_json = self.root / "split_data.json"
         listing = self.root / "ImageSets" / f"{self.split}.txt"
         if self.split == "all":
@@ -186,11 +193,24 @@ class DairV2XIDataset(FrameSequence):
                 raise CodInputError(
                     f"no split {self.split!r} (has: {', '.join(sorted(splits))})", path=split_json
                 )
-            return [i for i in ids if i in splits[self.split]]
-        if os.path.lexists(listing):
-            wanted = set(read_id_list(listing))
-            return [i for i in ids if i in wanted]
-        return ids
+            wanted, source = sorted(splits[self.split]), split_json
+        elif os.path.lexists(listing):
+            wanted, source = read_id_list(listing), listing
+        else:
+            return ids
+        known = set(ids)
+        absent = [i for i in wanted if i not in known]
+        if absent:
+            info = os.path.lexists(self.root / "data_info.json")
+            where = "data_info.json" if info else "velodyne/"
+            shown = ", ".join(repr(i) for i in absent[:3]) + (", ..." if len(absent) > 3 else "")
+            raise CodInputError(
+                f"split {self.split!r} lists {len(absent)} of its {len(wanted)} frames that "
+                f"{where} lacks ({shown}); list only the frames that are there",
+                path=source,
+            )
+        chosen = set(wanted)
+        return [i for i in ids if i in chosen]
 
     @property
     def frame_ids(self) -> list[str]:
