@@ -191,7 +191,7 @@ def test_dair_split_list_naming_a_frame_that_is_not_there_is_an_error(dair_copy)
     (dair_copy / "data_info.json").unlink(missing_ok=True)
     ids = sorted(p.stem for p in (dair_copy / "velodyne").glob("*.pcd"))
     split_json = dair_copy / "split_data.json"
-    split_json.write_text(json.dumps({"train": ids + ["999998", "999999"], "val": ids[:1]}))
+    split_json.write_text(json.dumps({"train": [*ids, "999998", "999999"], "val": ids[:1]}))
     with pytest.raises(CodInputError) as exc:
         DairV2XIDataset(dair_copy, "train", lidar_only=True)
     _one_line(
@@ -204,7 +204,7 @@ def test_dair_split_list_naming_a_frame_that_is_not_there_is_an_error(dair_copy)
     split_json.unlink()
     listing = dair_copy / "ImageSets" / "val.txt"
     listing.parent.mkdir()
-    listing.write_text("".join(f"{i}\n" for i in ids[:1] + ["1", "2", "3", "4"]))
+    listing.write_text("".join(f"{i}\n" for i in [*ids[:1], "1", "2", "3", "4"]))
     with pytest.raises(CodInputError) as exc:
         DairV2XIDataset(dair_copy, "val", lidar_only=True)
     _one_line(exc, listing, "lists 4 of its 5 frames that velodyne/ lacks ('1', '2', '3', ...)")

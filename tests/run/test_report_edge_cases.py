@@ -243,3 +243,54 @@ def test_a_plot_of_a_class_without_ground_truth_says_so_and_draws_no_flat_curve(
     assert sum("no ground-truth Pedestrian" in t for t in texts) == 3
     assert sum("no ground-truth Cyclist" in t for t in texts) == 3
     assert not any("Car" in t for t in texts)
+
+
+def _with_difficulty_counts(prediction: dict, **counts: list[int]) -> dict:
+    """The prediction with cod-eval's per-difficulty ground-truth counts (default 5 each)."""
+    strict = prediction["kitti_strict"]
+    settings = {"ground_truth": {c: counts.get(c, [5, 5, 5]) for c in CLASS_NAMES}}
+    return {**prediction, "kitti_strict": {**strict, "settings": settings}}
+
+
+def test_a_difficulty_without_ground_truth_is_na_and_out_of_that_mean():
+    """Cyclists only at hard (too small for easy and moderate): cod-eval's 0 at easy and moderate
+    is n/a, the mAP there averages Car and Pedestrian only, and the caption names the cells."""
+    from cod_core.benchmark.plan import RunSettings, make_plan
+    from cod_core.benchmark.tables import accuracy_tables, noise_table
+
+    plan = make_plan(RunSettings(detector="pointpillars"))
+    scores = {
+        name: _with_difficulty_counts(_with_gt(s), Cyclist=[0, 0, 4])
+        for name, s in _realistic().items()
+    }
+    for s in scores.values():
+        kitti = s["kitti_strict"]
+        kitti["kitti"]["Pedestrian"]["bbox"]["R40"] = [30.0, 20.0, 10.0]
+        kitti["kitti"]["Cyclist"]["bbox"]["R40"] = [0.0, 0.0, 40.0]
+        for overlaps in ("kitti_strict", "kitti_loose"):  # cod-eval's mAP: not what is shown
+            s[overlaps]["mAP"] = {m: {"R40": [-99.0, -99.0, -99.0]} for m in ("bbox", "3d")}
+    bbox = next(t for t in accuracy_tables(plan, scores) if t.key == "bbox")
+    row = dict(zip(bbox.columns, bbox.rows[0]))  # projection, noise-free: Car 65 at moderate
+    assert row["Cyc. E"] == "n/a" and row["Cyc. M"] == "n/a" and row["Cyc. H"] == "40.0"
+    assert row["mAP M"] == fmt_mean(65.0, 20.0)
+    assert row["mAP H"] == "-99.0"  # every class has ground truth at hard: cod-eval's own mAP
+    assert "no ground-truth objects at Cyclist easy, Cyclist moderate" in bbox.caption
+    noise = noise_table(plan, scores)
+    assert noise.rows[0][noise.columns.index("Cyc.")] == "n/a"
+    assert "Cyclist moderate" in noise.caption and "Cyclist easy" not in noise.caption
+    # without the counts (scores of an older run) the cells stay cod-eval's numbers
+    old = {name: _with_gt(s) for name, s in _realistic().items()}
+    for s in old.values():
+        for overlaps in ("kitti_strict", "kitti_loose"):
+            s[overlaps]["mAP"] = {m: {"R40": [1.0, 2.0, 3.0]} for m in ("bbox", "3d")}
+    old_bbox = next(t for t in accuracy_tables(plan, old) if t.key == "bbox")
+    assert "n/a" not in str(old_bbox.rows) and "n/a" not in old_bbox.caption
+
+
+def test_a_car_rule_without_moderate_ground_truth_says_so():
+    scores = {
+        name: _with_difficulty_counts(_with_gt(s), Car=[0, 0, 3]) for name, s in _run().items()
+    }
+    verdicts = _verdicts(scores)
+    assert verdicts["clean_bbox_gap"].label == "UNTESTED"
+    assert "no ground-truth Car objects at moderate" in verdicts["clean_bbox_gap"].untested

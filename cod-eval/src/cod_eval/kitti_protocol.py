@@ -248,12 +248,15 @@ def evaluate_kitti_frames(
     compute_aos = _compute_aos(dt_table)
 
     ap: dict[str, dict[str, MetricAP]] = {}
+    ground_truth: dict[str, list[int]] = {}
     for cls in classes:
         ap[cls] = {}
+        ground_truth[cls] = []
         per_metric: dict[str, list[PRCurve]] = {m: [] for m in metrics}
         flags = {m: _provides(dt_table, cls, m) for m in metrics}
         for difficulty in range(3):
             ig_gt = _ignored_gt(gt_table, cls, difficulty)
+            ground_truth[cls].append(int((ig_gt == 0).sum()))
             ig_det = _ignored_det(dt_table, cls, difficulty)
             for metric in sorted(box_metrics, key=METRICS.index):
                 thr = min_overlap(cls, metric, overlaps)
@@ -289,4 +292,5 @@ def evaluate_kitti_frames(
         n_frames=len(gt),
         frames_without_results=frames_without_results,
         messages=list(messages) + _few_gt_notes(ap),
+        ground_truth=ground_truth,
     )

@@ -86,6 +86,8 @@ class KittiResult:
     n_frames: int
     frames_without_results: int = 0
     messages: list[str] = field(default_factory=list)
+    #: per class, [easy, moderate, hard]: the ground-truth objects that count for recall
+    ground_truth: dict[str, list[int]] = field(default_factory=dict)
 
     def get(self, class_name: str, metric: str) -> MetricAP:
         return self.ap[class_name][metric]
@@ -119,6 +121,7 @@ class KittiResult:
                 "units": "percent",
                 "frames": self.n_frames,
                 "frames_without_results": self.frames_without_results,
+                "ground_truth": {c: list(n) for c, n in self.ground_truth.items()},
                 "not_evaluated": {
                     f"{c}/{m}": self.ap[c][m].reason
                     for c in self.classes

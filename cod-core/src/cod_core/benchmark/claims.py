@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from cod_core.benchmark.plan import CLASS_NAMES, RunPlan
-from cod_core.benchmark.scoring import ap_value, cp_value
+from cod_core.benchmark.scoring import DIFFICULTY_INDEX, ap_value, cp_value
 
 #: the rules' numbers (percent points or ratios), read also by the seed summary's margin rows
 NOISY_BBOX_RATIO = 1.5  # under paper noise, COD's Car Bbox AP >= this x projection's
@@ -99,6 +99,14 @@ def has_ground_truth(scores: Mapping[str, Any], class_name: str) -> bool:
     return ground_truth_count(scores, class_name) != 0
 
 
+def has_ground_truth_at(scores: Mapping[str, Any], class_name: str, difficulty: str) -> bool:
+    """False where cod-eval counted no ground-truth object of the class at ``difficulty`` (its
+    AP there is 0 by definition); True where the scores do not count them (older runs)."""
+    counts = scores.get("kitti_strict", {}).get("settings", {}).get("ground_truth", {})
+    per_difficulty = counts.get(class_name)
+    return per_difficulty is None or per_difficulty[DIFFICULTY_INDEX[difficulty]] != 0
+
+
 def _no_truth(class_name: str) -> str:
     return f"no ground-truth {class_name} objects in the validation frames"
 
@@ -171,6 +179,8 @@ def _both_zero(
         return None
     if not has_ground_truth(scores, "Car"):
         return _no_truth("Car")
+    if not has_ground_truth_at(scores, "Car", "moderate"):
+        return "no ground-truth Car objects at moderate difficulty in the validation frames"
     return f"nothing detected: COD and {other_name} both have {what} 0.0, which tells nothing"
 
 

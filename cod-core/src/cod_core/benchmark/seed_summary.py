@@ -45,7 +45,8 @@ from cod_core.benchmark.report import QUICK_BANNER, claims_markdown, package_ver
 from cod_core.benchmark.run_directory import atomic_write_json, atomic_write_text
 from cod_core.benchmark.scoring import cp_value
 from cod_core.benchmark.stages import SettingsMismatchError
-from cod_core.benchmark.tables import TableData, fmt, run_tables
+from cod_core.benchmark.table_cells import fmt
+from cod_core.benchmark.tables import TableData, run_tables
 
 if TYPE_CHECKING:
     from cod_core.benchmark.stages import BenchmarkRun

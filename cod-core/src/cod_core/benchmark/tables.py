@@ -14,9 +14,15 @@ from typing import Any
 
 from rich.table import Table
 
-from cod_core.benchmark.claims import has_ground_truth
 from cod_core.benchmark.plan import CLASS_NAMES, NOISE_SETTINGS, NOISE_TITLES, RunPlan
-from cod_core.benchmark.scoring import ap_value, cp_value
+from cod_core.benchmark.table_cells import (
+    class_ap,
+    class_cp,
+    empty_difficulties,
+    fmt,
+    no_truth_note,
+    without_ground_truth,
+)
 from cod_eval.class_confusion import MISSED, OTHER
 
 DIFFICULTIES = ("easy", "moderate", "hard")
@@ -70,59 +76,6 @@ class TableData:
         }
 
 
-def fmt(value: float | None) -> str:
-    """A percentage with one decimal, or ``n/a`` when not evaluated."""
-    return "n/a" if value is None else f"{value:.1f}"
-
-
-def without_ground_truth(scores: Sequence[Mapping[str, Any]]) -> list[str]:
-    """The classes cod-eval counted no ground-truth object of, in any of ``scores``."""
-    return [c for c in CLASS_NAMES if any(not has_ground_truth(s, c) for s in scores)]
-
-
-def no_truth_note(classes: Sequence[str], mean: str | None = "mAP") -> str:
-    """The caption's words for :func:`without_ground_truth` (empty when none); ``mean``: the
-    column the classes are left out of."""
-    if not classes:
-        return ""
-    left_out = f", left out of the {mean}" if mean else ""
-    return (
-        f"; n/a: no ground-truth {' / '.join(classes)} objects in the validation frames (AP and "
-        f"CP undefined, cod-eval writes 0){left_out}"
-    )
-
-
-def class_ap(
-    scores: Mapping[str, Any],
-    group: str,
-    metric: str,
-    difficulty: str = "moderate",
-    *,
-    overlaps: str = "strict",
-) -> float | None:
-    """:func:`ap_value`, None (n/a) for a class without ground truth; ``"mAP"`` is then the
-    mean over the classes with ground truth (cod-eval's own mAP counts them as 0)."""
-    if group != "mAP":
-        if not has_ground_truth(scores, group):
-            return None
-        return ap_value(scores, group, metric, difficulty, overlaps=overlaps)
-    missing = without_ground_truth([scores])
-    if not missing:
-        return ap_value(scores, "mAP", metric, difficulty, overlaps=overlaps)
-    values = [
-        ap_value(scores, c, metric, difficulty, overlaps=overlaps)
-        for c in CLASS_NAMES
-        if c not in missing
-    ]
-    values = [v for v in values if v is not None]
-    return sum(values) / len(values) if values else None
-
-
-def class_cp(scores: Mapping[str, Any], class_name: str) -> float | None:
-    """CP of one class, None (n/a) where the class has no ground truth."""
-    return cp_value(scores, class_name) if has_ground_truth(scores, class_name) else None
-
-
 def _mean(values: Sequence[float | None]) -> float | None:
     shown = [v for v in values if v is not None]
     return sum(shown) / len(shown) if shown else None
@@ -152,7 +105,10 @@ def _accuracy_table(
                 ),
             )
         )
-    caption += no_truth_note(without_ground_truth([scores for _label, scores in rows]))
+    shown = [scores for _label, scores in rows]
+    caption += no_truth_note(
+        without_ground_truth(shown), cells=empty_difficulties(shown, DIFFICULTIES)
+    )
     return TableData(
         key=key, title=title, columns=tuple(columns), rows=tuple(body), caption=caption
     )
@@ -312,7 +268,9 @@ def noise_table(plan: RunPlan, scores: Mapping[str, Mapping[str, Any]]) -> Table
                 )
             )
     caption = "Bbox AP R40, moderate, IoU Car 0.7 / Ped. Cyc. 0.5"
-    caption += no_truth_note(without_ground_truth(shown))
+    caption += no_truth_note(
+        without_ground_truth(shown), cells=empty_difficulties(shown, ("moderate",))
+    )
     if not plan.settings.ablation:
         caption += "; run with --ablation to add COD trained without noise"
     return TableData(
