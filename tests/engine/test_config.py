@@ -137,3 +137,17 @@ def test_the_unused_parameter_search_setting(run_config) -> None:
     assert unused_parameter_search("off", fusion) is False
     with pytest.raises(ConfigError, match="auto, on or off"):
         unused_parameter_search("true", lidar)
+
+
+def test_a_relative_data_root_is_made_absolute_once(tmp_path, monkeypatch):
+    """The config a checkpoint stores names the data folder as it was meant when it was loaded,
+    not relative to wherever `cod predict` runs later."""
+    (tmp_path / "work" / "data").mkdir(parents=True)
+    monkeypatch.chdir(tmp_path / "work")
+    config = load_run_config("tiny", overrides=["data.root='data'"])
+    assert config["data"]["root"] == str(tmp_path / "work" / "data")
+    monkeypatch.setenv("HOME", str(tmp_path))
+    assert load_run_config("tiny", overrides=["data.root='~/d'"])["data"]["root"] == str(
+        tmp_path / "d"
+    )
+    assert load_run_config("tiny")["data"]["root"] == ""  # unset stays unset

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 import tomllib
 from collections.abc import Mapping, Sequence
 from importlib.resources import files
@@ -181,6 +182,10 @@ def load_run_config(base_or_path: str | Path = "tiny", *, overrides: Sequence[st
     for override in overrides:
         apply_override(config, root, override)
     _check_ranges(config)
+    if config["data"]["root"]:
+        # against the current folder, once: the checkpoint that stores this config names the
+        # same folder wherever `cod predict` reads it later
+        config["data"]["root"] = os.path.abspath(os.path.expanduser(config["data"]["root"]))
     return config
 
 
