@@ -169,3 +169,20 @@ def test_unpadded_frame_names_alone_stay_valid(tmp_path: Path) -> None:
         (res / f"{name}.txt").write_text(RESULT + "\n")
     loaded = load_kitti_dirs(gt, res)
     assert loaded.frame_ids == ["12", "3", "a3"] and loaded.missing_results == []
+
+
+def test_a_result_file_named_by_number_is_its_frame(tmp_path: Path) -> None:
+    """``3.txt`` holds frame 000003's results, as a split's ``3`` names it: it is read, not
+    counted as a frame without detections (with a split, the error said no file named it)."""
+    gt, res = _folders(tmp_path, frames=4)
+    for i in (1, 3):
+        (res / f"{i:06d}.txt").rename(res / f"{i}.txt")
+    loaded = load_kitti_dirs(gt, res)
+    assert loaded.missing_results == [] and [len(d) for d in loaded.dt] == [1, 1, 1, 1]
+    split = tmp_path / "val.txt"
+    split.write_text("3\n")
+    assert [len(d) for d in load_kitti_dirs(gt, res, split=split).dt] == [1]
+    renamed = evaluate_kitti(gt, res).ap["Car"]["bbox"].r40
+    for i in (1, 3):
+        (res / f"{i}.txt").rename(res / f"{i:06d}.txt")
+    assert renamed == evaluate_kitti(gt, res).ap["Car"]["bbox"].r40

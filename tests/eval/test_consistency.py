@@ -200,3 +200,18 @@ def test_bad_thresholds_are_errors() -> None:
     gt = _box_frame("f", [[0.0, 1.7, 20, 1.5, 1.7, 4.0, 0]], [[0, 0, 50, 50]])
     with pytest.raises(ValueError, match="iou_3d must lie in"):
         evaluate_cp_frames([gt], [gt], iou_3d=1.5)
+
+
+def test_a_class_without_ground_truth_gets_a_note_as_its_kitti_ap_does() -> None:
+    boxes = [[0.0, 1.7, 20, 1.5, 1.7, 4.0, 0]]
+    gt = _box_frame("f", boxes, [[0, 0, 50, 50]])
+    lines = _box_frame("f", boxes, [[0, 0, 50, 50]], score=[0.9])
+    result = evaluate_cp_frames([gt], [lines], classes=["Car", "Cyclist"])
+    assert result["Cyclist"].gt == 0 and result["Cyclist"].cp == 0.0
+    assert result.messages == ["Cyclist: no ground-truth objects, so its CP is 0 (undefined)"]
+    small = _box_frame("f", boxes, [[0, 0, 50, 20]])  # 20 px high: no moderate object
+    moderate = evaluate_cp_frames([small], [lines], classes=["Car"], difficulty="moderate")
+    assert moderate.messages == [
+        "Car: no ground-truth objects at moderate difficulty, so its CP is 0 (undefined)"
+    ]
+    assert evaluate_cp_frames([gt], [lines], classes=["Car"]).messages == []

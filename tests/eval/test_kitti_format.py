@@ -75,6 +75,14 @@ def test_empty_file_is_a_frame_without_objects(tmp_path: Path) -> None:
         (RESULT.replace("100.00", "NaN"), "result", "column 5 (bbox x1)"),
         (RESULT.replace("20.00", "inf"), "result", "not a finite number"),
         (RESULT.replace("1.60 3.90", "-1.60 3.90"), "result", "negative box size"),
+        # float() reads "2_00.00" as 200.0: a silently different box, not a number here
+        (RESULT.replace("200.00", "2_00.00"), "result", "column 7 (bbox x2) is not a number"),
+        (RESULT.replace("0.9000", "9_0.9"), "result", "column 16 (score) is not a number"),
+        (
+            "Person_sitting" + LABEL.removeprefix("Car").replace("1.60", "1_60"),
+            "label",
+            "column 10",
+        ),
     ],
 )
 def test_malformed_line_names_file_and_line(

@@ -43,6 +43,26 @@ def test_reproduces_all_72_official_devkit_numbers(shared_dir: Path) -> None:
     assert compared == 72
 
 
+@pytest.mark.parametrize("shift", [-20000.0, -5e6])
+def test_scores_far_below_zero_give_the_devkit_numbers(shared_dir: Path, tmp_path, shift) -> None:
+    """The devkit only compares scores, from NO_DETECTION = -10000000 up: log-probabilities or
+    logits far below 0 score as the same ranking does (cod-eval once stopped at -10000 and
+    scored every AP 0 without a word)."""
+    fixture = shared_dir / "fixtures" / "kitti_eval"
+    expected = json.loads((fixture / "expected_official_devkit.json").read_text())
+    shifted = tmp_path / "results" / "data"
+    shifted.mkdir(parents=True)
+    for path in sorted((fixture / "results" / "data").glob("*.txt")):
+        lines = [line.split() for line in path.read_text().splitlines() if line.strip()]
+        text = "".join(" ".join([*f[:15], f"{float(f[15]) + shift:.4f}"]) + "\n" for f in lines)
+        (shifted / path.name).write_text(text)
+    result = evaluate_kitti(fixture / "label_2", shifted.parent, metrics=("bbox", "3d"))
+    for cls in ("Car", "Pedestrian", "Cyclist"):
+        for metric in ("bbox", "3d"):
+            ref = expected[f"{cls.lower()}_{DEVKIT_KEYS[metric]}"]["R40"]
+            assert result.ap[cls][metric].r40 == pytest.approx(ref, abs=0.01), (cls, metric)
+
+
 # --------------------------------------------------------------------- literal transcription
 
 
@@ -87,7 +107,7 @@ def _ref_clean(gt: KittiObjects, dt: KittiObjects, cls: str, d: int):
 
 
 def _ref_stats(ov, ov_dc, gt, dt, ig_gt, ig_det, min_ov, compute_fp, compute_aos=False, thresh=0.0):
-    no_det = -10000
+    no_det = -10000000  # evaluate_object.cpp: NO_DETECTION
     n_det = len(dt)
     assigned = [False] * n_det
     below = [compute_fp and dt.score[j] < thresh for j in range(n_det)]

@@ -20,7 +20,7 @@ through ``scipy.optimize.linear_sum_assignment`` on the frame's full matrix.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -161,5 +161,16 @@ def evaluate_cp_frames(
         difficulty=difficulty,
         n_frames=len(gt),
         frames_without_results=frames_without_results,
-        messages=list(messages),
+        messages=list(messages) + _no_truth_notes(per_class, difficulty),
     )
+
+
+def _no_truth_notes(per_class: Mapping[str, CPClassResult], difficulty: str | None) -> list[str]:
+    """One note per class without a ground-truth object: its CP (tcd / gt) is undefined and
+    written as 0, as the KITTI AP of such a class is."""
+    at = "" if difficulty is None else f" at {difficulty} difficulty"
+    return [
+        f"{c}: no ground-truth objects{at}, so its CP is 0 (undefined)"
+        for c, counts in per_class.items()
+        if counts.gt == 0
+    ]

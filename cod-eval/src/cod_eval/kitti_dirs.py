@@ -252,6 +252,10 @@ def load_kitti_dirs(
     res_dir = resolve_result_dir(result_dir, _candidate_names(frame_ids))
     result_files = _txt_names(res_dir)
     _check_one_file_per_frame(res_dir, result_files)
+    # a frame's result file by the frame it names: ``3.txt`` is frame 000003's, as a split's
+    # ``3`` is (a deviation: the devkit opens only ``%06d.txt`` and scores frame 000003 as
+    # without detections; the check above makes the name unambiguous)
+    result_of = {_frame_key(name[: -len(".txt")]): name for name in result_files}
     messages = []
     if not result_files:
         message = (
@@ -276,8 +280,9 @@ def load_kitti_dirs(
         stems.append(stem)
         gt_paths.append(str(label_path))
         gt_texts.append(text)
-        if f"{stem}.txt" in result_files:
-            result_path = res_dir / f"{stem}.txt"
+        result_name = result_of.get(_frame_key(stem))
+        if result_name is not None:
+            result_path = res_dir / result_name
             dt_stems.append(stem)
             dt_paths.append(str(result_path))
             dt_texts.append(read_text(result_path))

@@ -26,7 +26,9 @@ import numpy as np
 
 __all__ = ["Candidates", "first_pass_scores", "second_pass_counts"]
 
-NO_DETECTION = -10000.0  # the devkit's initial "valid_detection" score
+NO_DETECTION = (
+    -10000000.0
+)  # the devkit's initial "valid_detection" score (NO_DETECTION = -10000000)
 
 
 @dataclass(kw_only=True, eq=False)

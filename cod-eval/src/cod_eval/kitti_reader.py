@@ -114,6 +114,15 @@ def _tokenize(text: str, *, path: str, kind: FileKind) -> tuple[list[str], list[
                 line=line_no,
                 found_columns=len(row),
             )
+        if "_" in line:  # float() reads "532_25" as 53225; a class name may hold "_"
+            for col, token in enumerate(row[1:], start=1):
+                if "_" in token:
+                    raise KittiFormatError(
+                        f"column {col + 1} ({COLUMN_NAMES[col]}) is not a number: {token!r}",
+                        path=path,
+                        line=line_no,
+                        bad_token=token,
+                    )
         names.append(row[0])
         numbers += row[1:]
         line_nos.append(line_no)
