@@ -208,3 +208,33 @@ def test_dair_split_list_naming_a_frame_that_is_not_there_is_an_error(dair_copy)
     with pytest.raises(CodInputError) as exc:
         DairV2XIDataset(dair_copy, "val", lidar_only=True)
     _one_line(exc, listing, "lists 4 of its 5 frames that velodyne/ lacks ('1', '2', '3', ...)")
+
+
+@pytest.mark.parametrize("data_info", [True, False])
+@pytest.mark.parametrize("listed", [0, "0", "000000", "00"])
+def test_dair_split_id_selects_the_frame_with_its_number(dair_copy, listed, data_info):
+    """A whole-number id (``0``) or one without the zero padding (``"0"``) in split_data.json
+    selects frame ``000000``, as the duplicate check already took it for that frame (before,
+    ``0`` selected nothing: the frame was dropped, then an error named ``'0'``)."""
+    if not data_info:
+        (dair_copy / "data_info.json").unlink(missing_ok=True)
+    (dair_copy / "split_data.json").write_text(json.dumps({"train": [listed]}))
+    assert DairV2XIDataset(dair_copy, "train", lidar_only=True).frame_ids == ["000000"]
+
+
+@pytest.mark.parametrize("listed,shown", [(5, "'5'"), ("7", "'7'"), ("x0", "'x0'")])
+def test_dair_split_id_matching_no_frame_is_still_an_error(dair_copy, listed, shown):
+    split_json = dair_copy / "split_data.json"
+    split_json.write_text(json.dumps({"train": [listed, "000000"]}))
+    with pytest.raises(CodInputError) as exc:
+        DairV2XIDataset(dair_copy, "train", lidar_only=True)
+    message = f"split 'train' lists 1 of its 2 frames that data_info.json lacks ({shown})"
+    _one_line(exc, split_json, message)
+
+
+def test_dair_split_id_that_is_a_boolean_is_no_frame_id(dair_copy):
+    split_json = dair_copy / "split_data.json"
+    split_json.write_text(json.dumps({"train": [True]}))
+    with pytest.raises(CodInputError) as exc:
+        DairV2XIDataset(dair_copy, "train", lidar_only=True)
+    _one_line(exc, split_json, "split 'train' is not a list of frame ids")

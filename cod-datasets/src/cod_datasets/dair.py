@@ -59,6 +59,7 @@ from cod_datasets.dair_files import (
 )
 from cod_datasets.fileio import (
     dataset_root,
+    frame_key,
     image_size_from_header,
     read_id_list,
     read_image_rgb,
@@ -182,6 +183,8 @@ class DairV2XIDataset(FrameSequence):
         is an error naming the list, as a listed KITTI frame without its files is: leaving it
         out would take its labels out of an evaluation without a word. The official DAIR-V2X
         tools skip such frames (a partial download); here the list must name the frames there.
+        A listed id that is not an id of the index selects the one frame with the same number
+        (``0`` or ``"0"`` is frame ``000000``, :func:`~cod_datasets.fileio.frame_key`).
         """
         split_json = self.root / "split_data.json"
         listing = self.root / "ImageSets" / f"{self.split}.txt"
@@ -199,7 +202,12 @@ class DairV2XIDataset(FrameSequence):
         else:
             return ids
         known = set(ids)
-        absent = [i for i in wanted if i not in known]
+        numbered: dict[str | int, str | None] = {}
+        for i in ids:  # the ids with each number; None where two share one
+            key = frame_key(i)
+            numbered[key] = None if key in numbered else i
+        chosen = {i if i in known else numbered.get(frame_key(i)) for i in wanted}
+        absent = [i for i in wanted if i not in known and numbered.get(frame_key(i)) is None]
         if absent:
             info = os.path.lexists(self.root / "data_info.json")
             where = "data_info.json" if info else "velodyne/"
@@ -209,7 +217,6 @@ class DairV2XIDataset(FrameSequence):
                 f"{where} lacks ({shown}); list only the frames that are there",
                 path=source,
             )
-        chosen = set(wanted)
         return [i for i in ids if i in chosen]
 
     @property

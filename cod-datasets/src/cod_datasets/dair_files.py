@@ -83,11 +83,14 @@ def _number(value: Any, *, key: str, path: Path, index: int) -> float:
     return out
 
 
-def read_split_lists(path: Path) -> dict[str, set[str]]:
+def read_split_lists(path: Path) -> dict[str, list[str]]:
     """``split_data.json``: an object mapping each split name to a list of frame ids.
 
-    A frame listed twice in one split (the same id, or the same number: ``3``, ``"000003"``)
-    is an error naming both entries, as in a split list.
+    An id is a string or a whole number; a number comes back as its digits (``3`` → ``"3"``),
+    which select the frame with that number (``000003``) as a string without the zero padding
+    does (:meth:`cod_datasets.dair.DairV2XIDataset._split_ids`). A frame listed twice in one
+    split (the same id, or the same number: ``3``, ``"000003"``) is an error naming both
+    entries, as in a split list.
     """
     splits = read_dair_json(path, "split")
     if not isinstance(splits, dict):
@@ -97,7 +100,9 @@ def read_split_lists(path: Path) -> dict[str, set[str]]:
         )
     out = {}
     for name, ids in splits.items():
-        if not isinstance(ids, list) or not all(isinstance(i, (str, int)) for i in ids):
+        if not isinstance(ids, list) or not all(
+            isinstance(i, (str, int)) and not isinstance(i, bool) for i in ids
+        ):
             raise CodInputError(
                 f"split {name!r} is not a list of frame ids (got {type(ids).__name__})", path=path
             )
@@ -117,7 +122,7 @@ def read_split_lists(path: Path) -> dict[str, set[str]]:
                     f"split {name!r} lists frame {shown} twice ({where})", path=path
                 )
             first[key] = index
-        out[name] = {str(i) for i in ids}
+        out[name] = [str(i) for i in ids]
     return out
 
 
