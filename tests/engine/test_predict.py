@@ -322,3 +322,49 @@ def test_a_first_publish_cut_short_leaves_a_folder_the_next_prediction_takes(
     assert not (out / "label_2").exists()
     predict(checkpoint=checkpoints["lidar"], out_dir=out, method="projection", progress=False)
     assert sorted(p.stem for p in (out / "label_2").glob("*.txt")) == list(VAL_FRAMES)
+
+
+def test_a_publish_cut_short_over_earlier_results_is_finished_whole(
+    checkpoints, tmp_path, monkeypatch
+):
+    """Over earlier results, a publish stopped between its renames (new data/, old label_2/
+    and meta.json) leaves its journal and staging folder; finishing it gives the new results
+    whole, and the next prediction into the folder finishes it first."""
+    from cod_core.engine.publish import JOURNAL, finish_interrupted_publish
+
+    lidar, noise = checkpoints["lidar"], "rot=0.05,trans=0.2"
+    reference = predict(checkpoint=lidar, out_dir=tmp_path / "ref", method="projection",
+                        calib_noise=noise, progress=False)  # fmt: skip
+    out = predict(checkpoint=lidar, out_dir=tmp_path / "out", method="projection", progress=False)
+    real_rename, calls = Path.rename, []
+
+    def fail_at_the_third_rename(self, target):
+        calls.append(self.name)
+        if len(calls) == 3:  # data/ swapped, label_2/ not yet
+            raise OSError("disk gone")
+        return real_rename(self, target)
+
+    monkeypatch.setattr(Path, "rename", fail_at_the_third_rename)
+    with pytest.raises(OSError, match="disk gone"):
+        predict(checkpoint=lidar, out_dir=out, method="projection", calib_noise=noise,
+                progress=False)  # fmt: skip
+    monkeypatch.undo()
+    assert (out / JOURNAL).is_file()
+    assert json.loads((out / "meta.json").read_text())["calibration_noise"] is None  # old meta
+    assert finish_interrupted_publish(out) and not (out / JOURNAL).exists()
+    published = _files(out)
+    assert any(k.startswith("data/") for k in published) and published == _files(reference)
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["calibration_noise"] == json.loads((reference / "meta.json").read_text())[
+        "calibration_noise"
+    ]
+    assert not finish_interrupted_publish(out)  # nothing left to finish
+    # the same cut, then the next prediction: it finishes the publish and replaces it
+    monkeypatch.setattr(Path, "rename", fail_at_the_third_rename)
+    calls.clear()
+    with pytest.raises(OSError, match="disk gone"):
+        predict(checkpoint=lidar, out_dir=out, method="projection", progress=False)
+    monkeypatch.undo()
+    predict(checkpoint=lidar, out_dir=out, method="projection", progress=False)
+    assert not (out / JOURNAL).exists() and not list(out.glob(".predict-*"))
+    assert json.loads((out / "meta.json").read_text())["calibration_noise"] is None

@@ -3,8 +3,9 @@
 ``OUT/data/<id>.txt`` (16 columns; line ``i`` = object ``i``), ``OUT/image_only/<id>.txt``,
 ``OUT/label_2/<id>.txt`` (the frames' ground truth as KITTI labels, so that ``cod-eval`` reads
 every dataset alike) and ``OUT/meta.json``. Everything is written into a hidden staging folder
-first and moved into place at the end: a run that fails or is killed leaves no partial result
-folder (only a hidden ``.predict-*`` folder, removed by the next run).
+first and moved into place at the end (:mod:`~cod_core.engine.publish`, journaled): a run that
+fails or is killed leaves no partial result folder (only a hidden ``.predict-*`` folder, removed
+by the next run, which first finishes a publish that was cut short).
 
 Methods: ``cod`` (a ``cod`` checkpoint's consistent detections), ``projection`` (the 3D
 detector's boxes projected through the used calibration) and ``matching`` (projected boxes
@@ -31,12 +32,10 @@ from cod_core.engine.evaluation import batch_frames
 from cod_core.engine.models import input_size
 from cod_core.engine.noise import parse_calibration_noise
 from cod_core.engine.progress import progress_bar
+from cod_core.engine.publish import JOURNAL, STAGING_PREFIX, clean_stale_staging, publish
 from cod_core.engine.result_files import (
-    IMAGE_ONLY_DIR,
     LABEL_DIR,
-    RESULT_DIR,
     check_results_folder,
-    holds_prediction,
     write_result_frame,
 )
 from cod_core.engine.threads import set_thread_pools
@@ -60,7 +59,6 @@ GRAVITY_FRAME = (
     "gravity-aligned camera (origin at the camera, y down along gravity, z forward horizontal, "
     "x right; only the camera's yaw kept), for cameras tilted more than 2 degrees"
 )
-_STAGING_PREFIX = ".predict-"
 
 
 class MethodError(CodInputError):
@@ -166,34 +164,6 @@ class _Predictor:
             detections2d = self._image_detections(batch)
             out["matching"] = baselines.matching(detections3d, detections2d, batch)
         return out
-
-
-def _clean_stale_staging(out_dir: Path) -> None:
-    for stale in out_dir.glob(f"{_STAGING_PREFIX}*"):
-        if stale.is_dir():
-            shutil.rmtree(stale, ignore_errors=True)
-
-
-def _publish(staging: Path, out_dir: Path) -> None:
-    """Move the staged folders and meta.json into ``out_dir``, replacing earlier results.
-
-    Over earlier results meta.json comes last (an interrupted publish never pairs a new
-    meta.json with old results); into a folder without results it comes first, so that a
-    publish interrupted midway leaves folders that :func:`check_results_folder` recognizes.
-    """
-    fresh = not holds_prediction(out_dir)
-    if fresh:
-        (staging / "meta.json").replace(out_dir / "meta.json")
-    for name in (RESULT_DIR, IMAGE_ONLY_DIR, LABEL_DIR):
-        new, old = staging / name, out_dir / name
-        if not new.is_dir():
-            continue
-        if old.exists():
-            trash = staging / f"old-{name}"
-            old.rename(trash)
-        new.rename(old)
-    if not fresh:
-        (staging / "meta.json").replace(out_dir / "meta.json")
 
 
 def _meta(**fields: Any) -> str:
@@ -342,8 +312,8 @@ def predict_methods(
     stagings = {}
     for method, out_dir in folders.items():
         out_dir.mkdir(parents=True, exist_ok=True)
-        _clean_stale_staging(out_dir)
-        stagings[method] = Path(tempfile.mkdtemp(prefix=_STAGING_PREFIX, dir=out_dir))
+        clean_stale_staging(out_dir)
+        stagings[method] = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out_dir))
     started = time.time()
     tilted = False
     try:
@@ -391,8 +361,9 @@ def predict_methods(
                 ),
             )
         for method, staging in stagings.items():
-            _publish(staging, folders[method])
+            publish(staging, folders[method])
     finally:
         for staging in stagings.values():
-            shutil.rmtree(staging, ignore_errors=True)
+            if not (staging.parent / JOURNAL).exists():  # else the next prediction finishes it
+                shutil.rmtree(staging, ignore_errors=True)
     return folders

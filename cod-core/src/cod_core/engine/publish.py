@@ -1,0 +1,100 @@
+"""Publishing a prediction: its staged folders and meta.json moved into the output folder.
+
+A prediction writes ``data/``, ``image_only/``, ``label_2/`` and ``meta.json`` into a hidden
+staging folder ``OUT/.predict-*`` and then moves them into ``OUT`` one rename each. Renames
+of three folders are not one atomic step, so the move is journaled:
+
+1. ``OUT/.publish.json`` names the staging folder (written atomically) before the first
+   rename;
+2. each earlier folder is moved into the staging folder (``old-data``, ...) and the new one
+   into its place; meta.json comes last over earlier results (an interrupted publish never
+   pairs a new meta.json with old results) and first into a folder without results (so that
+   one cut short is recognized as a prediction's by
+   :func:`~cod_core.engine.result_files.check_results_folder`);
+3. the journal is removed, then the staging folder with the earlier results.
+
+A publish that stops between two renames (a crash, a kill, a full disk) leaves the journal
+and the staging folder. The next prediction into ``OUT`` first finishes it
+(:func:`finish_interrupted_publish`): it moves what is still staged, so the folder holds the
+new results whole, and nothing of the earlier results is deleted before that.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+from cod_core.engine.result_files import RESULT_FOLDERS, holds_prediction
+from cod_core.errors import CodInputError
+from cod_eval.atomic import atomic_write_text
+
+__all__ = ["JOURNAL", "STAGING_PREFIX", "clean_stale_staging", "finish_interrupted_publish",
+           "publish"]  # fmt: skip
+
+STAGING_PREFIX = ".predict-"
+JOURNAL = ".publish.json"
+
+
+def clean_stale_staging(out_dir: Path) -> None:
+    """Finish an interrupted publish, then remove the staging folders of stopped predictions."""
+    finish_interrupted_publish(out_dir)
+    for stale in out_dir.glob(f"{STAGING_PREFIX}*"):
+        if stale.is_dir():
+            shutil.rmtree(stale, ignore_errors=True)
+
+
+def _move_staged(staging: Path, out_dir: Path, *, meta_first: bool) -> None:
+    """Move what is still in ``staging`` into ``out_dir`` (each step done at most once, so a
+    second call after an interruption goes on where the first stopped)."""
+    meta = staging / "meta.json"
+    if meta_first and meta.exists():
+        meta.replace(out_dir / "meta.json")
+    for name in RESULT_FOLDERS:
+        new, old, trash = staging / name, out_dir / name, staging / f"old-{name}"
+        if not new.is_dir():
+            continue
+        if old.exists():
+            if trash.exists():
+                raise CodInputError(
+                    f"cannot finish the interrupted publish of {staging.name}: both {name}/ and "
+                    f"its earlier copy are there; delete {out_dir / JOURNAL} and predict again",
+                    path=out_dir,
+                )
+            old.rename(trash)
+        new.rename(old)
+    if meta.exists():
+        meta.replace(out_dir / "meta.json")
+
+
+def publish(staging: Path, out_dir: Path) -> None:
+    """Move the staged folders and meta.json into ``out_dir``, replacing earlier results
+    (journaled: see the module docstring)."""
+    journal = out_dir / JOURNAL
+    meta_first = not holds_prediction(out_dir)
+    atomic_write_text(journal, json.dumps({"staging": staging.name, "meta_first": meta_first}))
+    _move_staged(staging, out_dir, meta_first=meta_first)
+    journal.unlink()
+
+
+def finish_interrupted_publish(out_dir: Path) -> bool:
+    """Complete the publish that ``out_dir/.publish.json`` records, if any; True when there
+    was one. A journal whose staging folder is gone (the publish had finished) is removed."""
+    journal = out_dir / JOURNAL
+    if not journal.exists():
+        return False
+    try:
+        record = json.loads(journal.read_text(encoding="utf-8"))
+        name, meta_first = str(record["staging"]), bool(record["meta_first"])
+    except (OSError, ValueError, KeyError, TypeError):
+        raise CodInputError(
+            "unreadable journal of an interrupted publish; delete it and predict again",
+            path=journal,
+        ) from None
+    staging = out_dir / name
+    if not name.startswith(STAGING_PREFIX) or "/" in name:
+        raise CodInputError(f"journal names {name!r}, no staging folder", path=journal)
+    if staging.is_dir():
+        _move_staged(staging, out_dir, meta_first=meta_first)
+    journal.unlink()
+    return True
