@@ -6,7 +6,9 @@ dimensions h w l (3), location x y z (3, bottom centre, rectified camera frame),
 The lines are parsed by cod-eval's KITTI parser (:mod:`cod_eval.kitti_reader`), so the
 dataset and the evaluation accept and reject the same lines: a file uses one format (15 or
 16 columns, chosen by its first line), every number is finite as float32, sizes are >= 0
-or KITTI's ``-1 -1 -1``, and a UTF-8 byte-order mark is dropped.
+or KITTI's ``-1 -1 -1``, and a UTF-8 byte-order mark is dropped. Types are compared
+ignoring case, as cod-eval and the devkit (``strcasecmp``) do: ``car`` is a Car, ``dontcare``
+a DontCare region, and a KITTI type comes back spelled as KITTI spells it.
 """
 
 from __future__ import annotations
@@ -21,11 +23,13 @@ import numpy as np
 from cod_core.errors import CodInputError
 from cod_core.geometry import Calibration, camera_to_lidar_boxes
 from cod_core.structures import IGNORE_LABEL, Annotations
+from cod_eval.kitti_classes import KITTI_TYPES
 from cod_eval.kitti_columns import NUM_COLUMNS, KittiFormatError
 from cod_eval.kitti_reader import parse_kitti_text, read_text
 
 DEFAULT_CLASSES = ("Car", "Pedestrian", "Cyclist")
 _COLUMNS = "type, truncated, occluded, alpha, bbox×4, h w l, x y z, rotation_y"
+_KITTI_SPELLING = {name.lower(): name for name in KITTI_TYPES}
 
 
 @dataclass(kw_only=True)
@@ -84,6 +88,7 @@ def parse_kitti_label_text(
     except KittiFormatError as err:
         raise CodInputError(_reworded(err, kind), path=source) from None
     table = values[:, :14]
+    names = [_KITTI_SPELLING.get(name.lower(), name) for name in names]
     dontcare = np.array([name == "DontCare" for name in names], dtype=bool).reshape(-1)
     objects = table[~dontcare]
     return KittiLabelRows(
@@ -112,9 +117,13 @@ def read_kitti_label(path: str | os.PathLike[str]) -> KittiLabelRows:
 
 
 def class_labels(names: Sequence[str], class_names: Sequence[str]) -> np.ndarray:
-    """(M,) int64 index into ``class_names``, :data:`IGNORE_LABEL` for any other type."""
-    index = {name: i for i, name in enumerate(class_names)}
-    return np.array([index.get(n, IGNORE_LABEL) for n in names], dtype=np.int64)
+    """(M,) int64 index into ``class_names``, :data:`IGNORE_LABEL` for any other type.
+
+    Names match ignoring case (``car`` is ``Car``), as cod-eval matches a class."""
+    index: dict[str, int] = {}
+    for i, name in enumerate(class_names):
+        index.setdefault(name.lower(), i)
+    return np.array([index.get(n.lower(), IGNORE_LABEL) for n in names], dtype=np.int64)
 
 
 def annotations_from_rows(
