@@ -158,7 +158,8 @@ def render_cell(frame: Frame, cell: GalleryCell, *, extent: BevExtent | None = N
     picture = cv2.resize(picture, None, fx=CELL_SCALE, fy=CELL_SCALE, interpolation=cv2.INTER_AREA)
     outside = BevExtent(x_range=extent.x_range, aspect=height / width).outside(annotations.boxes3d)
     note = f", {outside} outside the panel" if outside else ""
-    return _label(picture, f"{cell.title}: {len(ids)} detections (score >= {DRAW_SCORE}){note}")
+    drawn_count = f"{len(ids)} detection{'' if len(ids) == 1 else 's'}"
+    return _label(picture, f"{cell.title}: {drawn_count} (score >= {DRAW_SCORE}){note}")
 
 
 def _truth_boxes(frame: Frame) -> np.ndarray:

@@ -152,6 +152,7 @@ def train_command(config_file, preset, sets, out, resume, devices, print_config,
         click.echo(f"stopped at step {result.steps}; checkpoint {result.last_checkpoint} "
                    f"(continue with: cod train --out {out} --resume)", err=True)  # fmt: skip
         sys.exit(130)
-    click.echo(f"trained {result.steps} steps; last checkpoint {result.last_checkpoint}")
+    steps = f"{result.steps} step{'' if result.steps == 1 else 's'}"
+    click.echo(f"trained {steps}; last checkpoint {result.last_checkpoint}")
     if result.best_checkpoint is not None and result.history:
         click.echo(f"best checkpoint {result.best_checkpoint}")
