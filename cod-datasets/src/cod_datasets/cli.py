@@ -50,8 +50,13 @@ def open_dataset(root: Path, split: str, fmt: str, *, lidar_only: bool = False):
 
 
 def _parse_split(text: str | None) -> dict[str, int] | None:
+    """``--split train=80,val=20`` as ``{"train": 80, "val": 20}``; a usage error for a name
+    that is not a plain word (``../x`` wrote outside ``--out``, ``=2`` a hidden
+    ``ImageSets/.txt``) or given twice (the last count won silently)."""
     if not text:
         return None
+    from cod_datasets.synthetic.settings import split_name_problem
+
     out: dict[str, int] = {}
     for item in text.split(","):
         name, sep, count = item.partition("=")
@@ -59,7 +64,13 @@ def _parse_split(text: str | None) -> dict[str, int] | None:
             raise click.BadParameter(
                 f"expected NAME=COUNT[,NAME=COUNT...], got {item!r}", param_hint="--split"
             )
-        out[name.strip()] = int(count)
+        name = name.strip()
+        problem = split_name_problem(name)
+        if problem is None and name in out:
+            problem = f"split {name!r} is given twice"
+        if problem:
+            raise click.BadParameter(f"{problem} (in {item!r})", param_hint="--split")
+        out[name] = int(count)
     return out
 
 
@@ -225,25 +236,27 @@ def match_frame_id(wanted: str, ids: list[str]) -> str | None:
 def _dataset_with_frame(
     root: Path, split: str, fmt: str, frame_id: str, *, lidar_only: bool = False
 ):
-    """The dataset holding ``frame_id`` (looked up in every KITTI split list for ``all``) and
-    the frame's id as the dataset spells it."""
+    """The dataset holding ``frame_id`` and the frame's id as the dataset spells it.
+
+    For ``all`` a KITTI frame is looked up in every split list (a ``test`` one is read from
+    ``testing/``), else among every frame of ``training/``, whatever the lists say: a frame in
+    the folders is shown even when no list names it (before, it was looked for in ``train``
+    alone, and a root without ``train.txt`` failed with "no split 'train'")."""
     from cod_datasets.fileio import read_id_list
 
     resolved = detect_format(root) if fmt == "auto" else fmt
-    asked = split
-    if split == "all" and resolved == "kitti":
-        found = "train"
+    looked_in_lists = split == "all" and resolved == "kitti"
+    if looked_in_lists:
         for name in ("trainval", "train", "val", "test"):
             listing = root / "ImageSets" / f"{name}.txt"
             if os.path.lexists(listing) and match_frame_id(frame_id, read_id_list(listing)):
-                found = name
+                split = name
                 break
-        split = found
     dataset = open_dataset(root, split, resolved, lidar_only=lidar_only)
     matched = match_frame_id(frame_id, dataset.frame_ids)
     if matched is None:
-        where = (f"any split list (ImageSets/*.txt) or split 'train' ({len(dataset)} frames)"
-                 if asked != split else f"split {split!r} ({len(dataset)} frames)")  # fmt: skip
+        where = (f"any split list (ImageSets/*.txt) or training/ ({len(dataset)} frames)"
+                 if looked_in_lists else f"split {split!r} ({len(dataset)} frames)")  # fmt: skip
         raise CodInputError(f"no frame {frame_id!r} in {where}", path=root)
     return dataset, matched
 

@@ -26,6 +26,19 @@ def object_colours(n: int) -> np.ndarray:
     ).reshape(n, 3)
 
 
+#: the largest pixel coordinate drawn: a shape reaching farther (a label 1e30 m away, finite
+#: as float32) is left out of the picture; as OpenCV's int coordinates it would overflow
+_MAX_PIXEL = 1e6
+
+
+def _pixels(xy: np.ndarray) -> np.ndarray | None:
+    """``xy`` (..., 2) rounded to int32 pixels; None when a value is not finite or too far."""
+    xy = np.asarray(xy, np.float64)
+    if not (np.isfinite(xy).all() and (np.abs(xy) <= _MAX_PIXEL).all()):
+        return None
+    return np.round(xy).astype(np.int32)
+
+
 def _draw_projected_box(
     image: np.ndarray, box: np.ndarray, frame: Frame, colour: tuple[int, int, int]
 ) -> None:
@@ -43,15 +56,12 @@ def _draw_projected_box(
             ua, ub = (uv_cut[0], uv[b]) if za < NEAR_PLANE else (uv[a], uv_cut[0])
         else:
             ua, ub = uv[a], uv[b]
+        ends = _pixels(np.stack([ua, ub]))
+        if ends is None:
+            continue
         front = {a, b} <= {0, 1, 4, 5}
-        cv2.line(
-            image,
-            tuple(np.round(ua).astype(int)),
-            tuple(np.round(ub).astype(int)),
-            colour,
-            2 if front else 1,
-            cv2.LINE_AA,
-        )
+        cv2.line(image, tuple(ends[0].tolist()), tuple(ends[1].tolist()), colour,
+                 2 if front else 1, cv2.LINE_AA)  # fmt: skip
 
 
 def draw_camera(frame: Frame, colours: np.ndarray) -> np.ndarray:
@@ -61,12 +71,17 @@ def draw_camera(frame: Frame, colours: np.ndarray) -> np.ndarray:
     if ann is None:
         return image
     for box in np.asarray(ann.dontcare_boxes2d):
-        x1, y1, x2, y2 = np.round(box).astype(int)
-        cv2.rectangle(image, (x1, y1), (x2, y2), (160, 160, 160), 1)
+        corners = _pixels(box.reshape(2, 2))
+        if corners is not None:
+            x1, y1, x2, y2 = corners.reshape(4).tolist()
+            cv2.rectangle(image, (x1, y1), (x2, y2), (160, 160, 160), 1)
     for i in range(len(ann)):
         colour = tuple(int(c) for c in colours[i])
         _draw_projected_box(image, np.asarray(ann.boxes3d[i]), frame, colour)
-        x1, y1, x2, y2 = np.round(np.asarray(ann.boxes2d[i])).astype(int)
+        corners = _pixels(np.asarray(ann.boxes2d[i]).reshape(2, 2))
+        if corners is None:
+            continue
+        x1, y1, x2, y2 = corners.reshape(4).tolist()
         cv2.rectangle(image, (x1, y1), (x2, y2), colour, 1, cv2.LINE_AA)
         cv2.putText(
             image,
@@ -99,23 +114,27 @@ def draw_bev(
         cv2.putText(
             panel, f"{r} m", (c + 2, height - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (110, 110, 110), 1
         )
-    pts = frame.points
-    px = to_px(pts[:, 0], pts[:, 1]).astype(int)
-    keep = (px[:, 0] >= 0) & (px[:, 0] < width) & (px[:, 1] >= 0) & (px[:, 1] < height)
-    level = np.clip(
-        110 + 145 * pts[keep, 3] / max(float(pts[:, 3].max()) if len(pts) else 1.0, 1e-6), 0, 255
-    )
-    panel[px[keep, 1], px[keep, 0]] = level.astype(np.uint8)[:, None]
+    # In float64 and tested before the cast to pixels: a finite float32 point far away
+    # (x = 3e38) overflowed float32 and NumPy warned (overflow, invalid value in the cast).
+    pts = np.asarray(frame.points, np.float64)
+    xy = to_px(pts[:, 0], pts[:, 1])
+    keep = (xy[:, 0] > -1) & (xy[:, 0] < width) & (xy[:, 1] > -1) & (xy[:, 1] < height)
+    px = xy[keep].astype(int)  # truncation, as before: (-1, width) -> [0, width - 1]
+    brightest = max(float(pts[:, 3].max()) if len(pts) else 1.0, 1e-6)
+    level = np.clip(110 + 145 * pts[keep, 3] / brightest, 0, 255)
+    panel[px[:, 1], px[:, 0]] = level.astype(np.uint8)[:, None]
     ann = frame.annotations
     if ann is not None:
         corners = box_corners(np.asarray(ann.boxes3d, np.float64))[:, :4, :2]  # bottom face
         for i in range(len(ann)):
             colour = tuple(int(c) for c in colours[i])
             poly = to_px(corners[i, :, 0], corners[i, :, 1])
-            cv2.polylines(panel, [np.round(poly).astype(np.int32)], True, colour, 1, cv2.LINE_AA)
-            front = np.round((poly[0] + poly[1]) / 2).astype(int)
-            centre = np.round(poly.mean(axis=0)).astype(int)
-            cv2.line(panel, tuple(centre), tuple(front), colour, 1, cv2.LINE_AA)
+            shape = _pixels(np.concatenate([poly, [(poly[0] + poly[1]) / 2, poly.mean(axis=0)]]))
+            if shape is None:
+                continue
+            cv2.polylines(panel, [shape[:4]], True, colour, 1, cv2.LINE_AA)
+            cv2.line(panel, tuple(shape[5].tolist()), tuple(shape[4].tolist()), colour, 1,
+                     cv2.LINE_AA)  # fmt: skip
     origin = np.round(to_px(np.zeros(1), np.zeros(1))[0]).astype(int)
     cv2.circle(panel, tuple(origin), 3, (255, 255, 255), -1)
     return panel
@@ -128,7 +147,8 @@ def render_frame_view(frame: Frame) -> np.ndarray:
     width = frame.image.shape[1] if frame.image is not None else 1242
     boxes = np.zeros((0, 7)) if frame.annotations is None else np.asarray(frame.annotations.boxes3d)
     far = max(float(boxes[:, 0].max()) + 8 if len(boxes) else 0.0, 50.0)
-    x_range = (min(-5.0, float(boxes[:, 0].min()) - 5) if len(boxes) else -5.0, min(far, 160.0))
+    near = min(-5.0, float(boxes[:, 0].min()) - 5) if len(boxes) else -5.0
+    x_range = (max(near, -160.0), min(far, 160.0))  # a box 1e30 m away is out of the picture
     # Tall enough that every labelled object fits (lateral reach + 4 m), between 360 px and square.
     half_width = max(12.0, float(np.abs(boxes[:, 1]).max()) + 4.0) if len(boxes) else 12.0
     scale = width / (x_range[1] - x_range[0])

@@ -40,11 +40,27 @@ DAIR_COUNTS: dict[str, Any] = dict(
 )
 
 
+def split_name_problem(name: str) -> str | None:
+    """Why ``name`` cannot name a split list (``ImageSets/{name}.txt``), or None when it can.
+
+    A name is a plain word (letters, digits, ``_``, ``-``): ``../x`` would write outside the
+    dataset, an empty name a hidden ``ImageSets/.txt``. ``all`` is taken: the readers' ``all``
+    is every frame, so an ``all`` list would never be read."""
+    if not name:
+        return "a split name is empty"
+    if not (name.isascii() and all(c.isalnum() or c in "_-" for c in name)):
+        return f"split name {name!r} is not a plain word (letters, digits, '_', '-')"
+    if name == "all":
+        return "split name 'all' is taken (the readers' 'all' is every frame)"
+    return None
+
+
 def resolve_split(frames: int, split: Mapping[str, int] | None) -> dict[str, list[int]]:
     """Frame indices per split. ``None``: 80 % train, the rest val (at least one each when possible).
 
     Raises:
-        ValueError: counts that are negative or do not add up to ``frames``.
+        ValueError: a split name that is not a plain word (:func:`split_name_problem`), counts
+            that are negative or do not add up to ``frames``.
     """
     if frames < 1:
         raise ValueError(f"frames must be at least 1, got {frames}")
@@ -52,6 +68,10 @@ def resolve_split(frames: int, split: Mapping[str, int] | None) -> dict[str, lis
         n_val = max(1, round(frames * 0.2)) if frames >= 2 else 0
         split = {"train": frames - n_val, "val": n_val}
     counts = {str(k): int(v) for k, v in split.items()}
+    for name in counts:
+        problem = split_name_problem(name)
+        if problem:
+            raise ValueError(problem)
     if any(v < 0 for v in counts.values()) or sum(counts.values()) != frames:
         raise ValueError(f"split {counts} must be non-negative counts adding up to frames={frames}")
     out, start = {}, 0
@@ -155,5 +175,6 @@ __all__ = [
     "dair_scene_options",
     "generator_settings",
     "resolve_split",
+    "split_name_problem",
     "synthetic_cache_key",
 ]
