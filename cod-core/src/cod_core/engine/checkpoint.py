@@ -31,6 +31,7 @@ __all__ = [
     "CheckpointError",
     "capture_rng",
     "check_identity",
+    "check_resumed_optimization",
     "load_checkpoint",
     "package_versions",
     "rank_rng",
@@ -178,6 +179,33 @@ def check_identity(state: Mapping[str, Any], expected: Mapping[str, Any], *, pat
                 f"expected {expected.get(key)!r}",
                 path=path,
             )
+
+
+#: the optimization settings that a checkpoint's optimizer and schedule state hold (a resume
+#: restores that state, so a changed value would be recorded and not used)
+RESUME_KEPT = ("lr", "weight_decay", "backbone_lr_mult", "batch_size", "schedule",
+               "warmup_steps", "warmup_start_factor", "min_lr_factor")  # fmt: skip
+
+
+def check_resumed_optimization(
+    state: Mapping[str, Any], optimization: Mapping[str, Any], *, path: Path
+) -> None:
+    """Raise :class:`CheckpointError` when this run's ``optimization`` changes a setting of
+    :data:`RESUME_KEPT` against the checkpoint's config: torch restores the optimizer's
+    learning rate and weight decay and the schedule's shape from the checkpoint, so the resumed
+    run would go on with the old values while its config.toml recorded the new ones. Changing
+    the step budget (``max_steps``, ``epochs``) is allowed."""
+    saved = (state.get("config") or {}).get("optimization") or {}
+    changed = [k for k in RESUME_KEPT if k in saved and saved[k] != optimization[k]]
+    if changed:
+        first = changed[0]
+        more = f" (also {', '.join(changed[1:])})" if changed[1:] else ""
+        raise CheckpointError(
+            f"a resume goes on with the checkpoint's optimizer and schedule, but "
+            f"optimization.{first} is {optimization[first]!r} here and {saved[first]!r} there"
+            f"{more}; resume with the run's own settings, or start a new run",
+            path=path,
+        )
 
 
 def load_weights(model: nn.Module, weights: Mapping[str, torch.Tensor], *, path: Path) -> None:

@@ -128,6 +128,21 @@ def build_scheduler(
     return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
 
 
+def schedule_end_note(scheduler: torch.optim.lr_scheduler.LambdaLR, total_steps: int) -> str | None:
+    """A warning when a resumed schedule (restored with its own length) ends before this
+    run's ``total_steps``: the steps after its end keep its last learning rate."""
+    factor = scheduler.lr_lambdas[0]
+    if not isinstance(factor, LearningRateFactor) or factor.schedule == "constant":
+        return None
+    if factor.total_steps >= total_steps:
+        return None
+    return (
+        f"the resumed {factor.schedule} schedule was planned for {factor.total_steps} steps; "
+        f"steps {factor.total_steps + 1}-{total_steps} keep its last learning rate "
+        f"({factor(factor.total_steps):g} x lr)"
+    )
+
+
 def clip_gradients(model: nn.Module, max_norm: float) -> None:
     """Clip the gradient norm to ``max_norm``, separately per branch of a model that names its
     branches (``model.gradient_branches() -> {name: parameters}``, as the consistency detector

@@ -29,6 +29,7 @@ from cod_core.engine.checkpoint import (
     CheckpointError,
     capture_rng,
     check_identity,
+    check_resumed_optimization,
     rank_rng,
     read_checkpoint,
     restore_rng,
@@ -36,7 +37,7 @@ from cod_core.engine.checkpoint import (
     write_checkpoint,
 )
 from cod_core.engine.class_balance import frame_class_sets
-from cod_core.engine.config import ConfigError, dump_toml
+from cod_core.engine.config import ConfigError
 from cod_core.engine.data import FrameOrder, batches, build_dataset, frame_loader
 from cod_core.engine.distributed import (
     DistContext,
@@ -57,13 +58,17 @@ from cod_core.engine.evaluation import (
 )
 from cod_core.engine.mixed_precision_step import MixedPrecisionStep
 from cod_core.engine.models import build_model, input_size, model_identity
-from cod_core.engine.optim import build_optimizer, build_scheduler, clip_gradients
+from cod_core.engine.optim import (
+    build_optimizer,
+    build_scheduler,
+    clip_gradients,
+    schedule_end_note,
+)
 from cod_core.engine.progress import FrameRate, RunLog, progress_bar
+from cod_core.engine.run_folder import check_run_folder, clear_unfinished_run, write_run_config
 from cod_core.engine.signals import StopRequest
 from cod_core.engine.threads import set_thread_pools
-from cod_core.errors import CodInputError
 from cod_core.weights.init_specs import apply_run_init
-from cod_eval.atomic import atomic_write_text
 
 __all__ = ["TrainResult", "seed_everything", "train"]
 
@@ -150,7 +155,10 @@ class _Run:
         self.log = RunLog(out_dir / "log.jsonl", enabled=context.is_main)
         self.guard = DivergenceGuard(log=self.log, checkpoints=self.checkpoints)
         self.history: list[dict[str, Any]] = []
-        self._val_frames = None
+        data = config["data"]  # the val split read now: a bad name fails before training
+        self._val_frames = self._dataset(data["val_split"], train=False)
+        if data["val_split"] != data["train_split"]:  # the same split twice is a choice
+            self.warn(not_held_out(self.train_frames, self._val_frames))  # (cod run's)
         #: (step, weights) of the last evaluated model (EMA and precise BN applied)
         self.inference: tuple[int, dict[str, torch.Tensor] | None] = (-1, None)
 
@@ -200,6 +208,7 @@ class _Run:
         path = self.checkpoints / "last.pt"
         state = read_checkpoint(path)
         check_identity(state, model_identity(self.config), path=path)
+        check_resumed_optimization(state, self.config["optimization"], path=path)
         try:
             self.model.load_state_dict(state["model"])
             self.optimizer.load_state_dict(state["optimizer"])
@@ -207,6 +216,7 @@ class _Run:
             line = str(err).strip().splitlines()[0]
             raise CheckpointError(f"does not fit this run: {line[:160]}", path=path) from None
         self.scheduler.load_state_dict(state["scheduler"])
+        self.warn(schedule_end_note(self.scheduler, self.total_steps))
         if self.ema is not None and state.get("ema"):
             self.ema.load_state_dict(state["ema"])
         self.precision.load_state_dict(state.get("scaler"))
@@ -230,11 +240,6 @@ class _Run:
 
     def evaluate(self) -> None:
         self.check_weights()
-        if self._val_frames is None:
-            self._val_frames = self._dataset(self.config["data"]["val_split"], train=False)
-            data = self.config["data"]  # the same split named twice is a choice (cod run's)
-            if data["val_split"] != data["train_split"]:
-                self.warn(not_held_out(self.train_frames, self._val_frames))
         model = self.ema.module if self.ema is not None else self.model
         with torch.random.fork_rng(devices=[]):
             model = with_precise_batchnorm(model, self.train_frames, batch_size=self.batch_size,
@@ -312,23 +317,18 @@ def train(
             also ``out_dir`` holding a run already when not ``resume``.
     """
     out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise CodInputError("is not a folder (a training's run folder is one)", path=out_dir)
-    last = out_dir / "checkpoints" / "last.pt"
-    if not resume and last.exists():
-        raise CodInputError("already holds a run (checkpoints/last.pt): resume it or use another "
-                            "folder", path=out_dir)  # fmt: skip
+    check_run_folder(out_dir, resume=resume)
     runtime = config["runtime"]
     set_thread_pools(runtime["threads"])
     context = setup_distributed(runtime["device"])
+    if not resume and context.is_main:
+        clear_unfinished_run(out_dir)  # a run that stopped before its first checkpoint
     run = _Run(config, out_dir, context, resume=resume)
     config = run.config  # with the options upstream weights need
     if resume:
         run.resume()
-    elif context.is_main and (out_dir / "log.jsonl").exists():
-        (out_dir / "log.jsonl").unlink()  # a run that died before its first checkpoint
     if context.is_main:
-        atomic_write_text(out_dir / "config.toml", dump_toml(config))
+        write_run_config(out_dir, config)
     for report in run.init_reports:
         run.log.write({"type": "init", "target": report.target, "path": report.path,
                        "complete": report.complete, "summary": report.summary()})  # fmt: skip
