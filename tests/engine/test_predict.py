@@ -22,6 +22,7 @@ from cod_core.engine import (
     predict_methods,
     train,
 )
+from cod_core.errors import CodInputError
 from cod_eval.cli import main as cod_eval_cli
 
 VAL_FRAMES = ("000008", "000009")
@@ -355,9 +356,10 @@ def test_a_publish_cut_short_over_earlier_results_is_finished_whole(
     published = _files(out)
     assert any(k.startswith("data/") for k in published) and published == _files(reference)
     meta = json.loads((out / "meta.json").read_text())
-    assert meta["calibration_noise"] == json.loads((reference / "meta.json").read_text())[
-        "calibration_noise"
-    ]
+    assert (
+        meta["calibration_noise"]
+        == json.loads((reference / "meta.json").read_text())["calibration_noise"]
+    )
     assert not finish_interrupted_publish(out)  # nothing left to finish
     # the same cut, then the next prediction: it finishes the publish and replaces it
     monkeypatch.setattr(Path, "rename", fail_at_the_third_rename)
@@ -368,3 +370,20 @@ def test_a_publish_cut_short_over_earlier_results_is_finished_whole(
     predict(checkpoint=lidar, out_dir=out, method="projection", progress=False)
     assert not (out / JOURNAL).exists() and not list(out.glob(".predict-*"))
     assert json.loads((out / "meta.json").read_text())["calibration_noise"] is None
+
+
+def test_a_second_prediction_into_a_folder_being_written_fails_at_once(checkpoints, tmp_path):
+    """It would delete the first one's staging folder as stale, and the first would publish
+    part of its frames with rc 0 (a tester's report)."""
+    from cod_core.engine.publish import holding
+
+    out = tmp_path / "busy"
+    with holding([out]):  # as a running prediction holds it
+        with pytest.raises(CodInputError, match="another prediction is writing into this folder"):
+            predict(checkpoint=checkpoints["lidar"], out_dir=out, method="projection",
+                    progress=False)  # fmt: skip
+        code, output = _run("predict", "--checkpoint", str(checkpoints["lidar"]), "--out",
+                            str(out), "--method", "projection", "--no-progress")  # fmt: skip
+        assert code == 1 and output.strip().count("\n") == 0, output
+    predict(checkpoint=checkpoints["lidar"], out_dir=out, method="projection", progress=False)
+    assert sorted(p.stem for p in (out / "data").glob("*.txt")) == list(VAL_FRAMES)

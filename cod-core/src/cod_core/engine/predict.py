@@ -32,7 +32,13 @@ from cod_core.engine.evaluation import batch_frames
 from cod_core.engine.models import input_size
 from cod_core.engine.noise import parse_calibration_noise
 from cod_core.engine.progress import progress_bar
-from cod_core.engine.publish import JOURNAL, STAGING_PREFIX, clean_stale_staging, publish
+from cod_core.engine.publish import (
+    JOURNAL,
+    STAGING_PREFIX,
+    clean_stale_staging,
+    holding,
+    publish,
+)
 from cod_core.engine.result_files import (
     LABEL_DIR,
     check_results_folder,
@@ -309,61 +315,66 @@ def predict_methods(
         num_workers=config["runtime"]["num_workers"] if num_workers is None else num_workers,
         with_ground_truth=True,
     )
-    stagings = {}
-    for method, out_dir in folders.items():
-        out_dir.mkdir(parents=True, exist_ok=True)
-        clean_stale_staging(out_dir)
-        stagings[method] = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out_dir))
-    started = time.time()
-    tilted = False
-    try:
-        with progress_bar(progress) as bar:
-            task = bar.add_task(f"predict {', '.join(methods)}", total=len(frames), info="")
-            for batch, ground_truth in batches(loader):
-                detections = predictor(batch)
-                tilted |= any(c is not None and camera_tilt(c) > MAX_CAMERA_TILT
-                              for c in batch.calib)  # fmt: skip
-                frames_of_batch = batch_frames(batch)
-                for method, staging in stagings.items():
-                    for frame, det, gt in zip(frames_of_batch, detections[method], ground_truth):
-                        write_result_frame(staging, frame, det, class_names)
-                        if gt is not None:
-                            write_kitti_file(staging / LABEL_DIR / f"{frame.frame_id}.txt", gt)
-                bar.update(task, advance=len(batch))
-        data = data_config["data"]
-        seconds = round(time.time() - started, 3)
-        for method, staging in stagings.items():
-            uses_image = method == "matching" and image_checkpoint is not None
-            atomic_write_text(
-                staging / "meta.json",
-                _meta(
-                    method=method,
-                    kind=kind,
-                    detector=config["model"]["detector"],
-                    preset=config["model"]["preset"],
-                    class_names=list(class_names),
-                    checkpoint=str(checkpoint.resolve()),
-                    image_checkpoint=str(Path(image_checkpoint).resolve()) if uses_image else None,
-                    image_preset=image_config["model"]["preset"] if uses_image else None,
-                    calibration_noise=None if noise is None else noise.to_dict(),
-                    seed=seed,
-                    dataset=data["dataset"],
-                    data_root=str(data["root"]),
-                    split=split,
-                    frames=len(frames),
-                    camera_frame=GRAVITY_FRAME if tilted else RECTIFIED_FRAME,
-                    ground_truth=LABEL_DIR,
-                    seconds=seconds,
-                    device=str(torch_device),
-                    pass_shared_with=[m for m in methods if m != method],
-                    versions=package_versions(),
-                    config=config,
-                ),
-            )
-        for method, staging in stagings.items():
-            publish(staging, folders[method])
-    finally:
-        for staging in stagings.values():
-            if not (staging.parent / JOURNAL).exists():  # else the next prediction finishes it
-                shutil.rmtree(staging, ignore_errors=True)
+    with holding(list(folders.values())):  # one prediction per folder at a time
+        stagings = {}
+        for method, out_dir in folders.items():
+            out_dir.mkdir(parents=True, exist_ok=True)
+            clean_stale_staging(out_dir)
+            stagings[method] = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out_dir))
+        started = time.time()
+        tilted = False
+        try:
+            with progress_bar(progress) as bar:
+                task = bar.add_task(f"predict {', '.join(methods)}", total=len(frames), info="")
+                for batch, ground_truth in batches(loader):
+                    detections = predictor(batch)
+                    tilted |= any(c is not None and camera_tilt(c) > MAX_CAMERA_TILT
+                                  for c in batch.calib)  # fmt: skip
+                    frames_of_batch = batch_frames(batch)
+                    for method, staging in stagings.items():
+                        for frame, det, gt in zip(
+                            frames_of_batch, detections[method], ground_truth
+                        ):
+                            write_result_frame(staging, frame, det, class_names)
+                            if gt is not None:
+                                write_kitti_file(staging / LABEL_DIR / f"{frame.frame_id}.txt", gt)
+                    bar.update(task, advance=len(batch))
+            data = data_config["data"]
+            seconds = round(time.time() - started, 3)
+            for method, staging in stagings.items():
+                uses_image = method == "matching" and image_checkpoint is not None
+                atomic_write_text(
+                    staging / "meta.json",
+                    _meta(
+                        method=method,
+                        kind=kind,
+                        detector=config["model"]["detector"],
+                        preset=config["model"]["preset"],
+                        class_names=list(class_names),
+                        checkpoint=str(checkpoint.resolve()),
+                        image_checkpoint=str(Path(image_checkpoint).resolve())
+                        if uses_image
+                        else None,
+                        image_preset=image_config["model"]["preset"] if uses_image else None,
+                        calibration_noise=None if noise is None else noise.to_dict(),
+                        seed=seed,
+                        dataset=data["dataset"],
+                        data_root=str(data["root"]),
+                        split=split,
+                        frames=len(frames),
+                        camera_frame=GRAVITY_FRAME if tilted else RECTIFIED_FRAME,
+                        ground_truth=LABEL_DIR,
+                        seconds=seconds,
+                        device=str(torch_device),
+                        pass_shared_with=[m for m in methods if m != method],
+                        versions=package_versions(),
+                        config=config,
+                    ),
+                )
+            for method, staging in stagings.items():
+                publish(staging, folders[method])
+        finally:
+            for staging in stagings.values():
+                if not (staging.parent / JOURNAL).exists():  # else the next prediction finishes it
+                    shutil.rmtree(staging, ignore_errors=True)
     return folders

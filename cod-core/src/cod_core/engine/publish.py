@@ -21,8 +21,11 @@ new results whole, and nothing of the earlier results is deleted before that.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import shutil
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from cod_core.engine.result_files import RESULT_FOLDERS, holds_prediction
@@ -30,10 +33,41 @@ from cod_core.errors import CodInputError
 from cod_eval.atomic import atomic_write_text
 
 __all__ = ["JOURNAL", "STAGING_PREFIX", "clean_stale_staging", "finish_interrupted_publish",
-           "publish"]  # fmt: skip
+           "holding", "publish"]  # fmt: skip
 
 STAGING_PREFIX = ".predict-"
 JOURNAL = ".publish.json"
+LOCK = ".predict.lock"
+
+
+@contextlib.contextmanager
+def holding(out_dirs: Sequence[Path]) -> Iterator[None]:
+    """Hold each folder's ``.predict.lock`` (an advisory ``flock``) for the prediction: a
+    second prediction into the same folder would delete the first one's staging folder as
+    stale, and the first would publish part of its frames. The second one fails at once."""
+    try:
+        import fcntl
+    except ImportError:  # no flock (Windows): one prediction per folder is the user's care
+        yield
+        return
+    held: list[int] = []
+    try:
+        for out_dir in out_dirs:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            fd = os.open(out_dir / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+            held.append(fd)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise CodInputError(
+                    "another prediction is writing into this folder now; wait for it to end, "
+                    "or use another --out",
+                    path=out_dir,
+                ) from None
+        yield
+    finally:
+        for fd in held:
+            os.close(fd)  # closing releases the lock
 
 
 def clean_stale_staging(out_dir: Path) -> None:
