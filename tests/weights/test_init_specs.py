@@ -116,3 +116,31 @@ def test_a_checkpoint_of_which_nothing_loads_is_refused(tmp_path) -> None:
         apply_init_specs(detector, [f"lidar={foreign}"])
     assert "is it a checkpoint of this model?" in str(info.value)
     assert all(torch.equal(v, detector.state_dict()[k]) for k, v in before.items())
+
+
+def test_a_checkpoint_of_which_only_batchnorm_counters_load_is_refused(
+    tmp_path, random_upstream_state
+) -> None:
+    """OpenPCDet's KITTI PointPillars into the ``tiny`` one: every weight's shape differs and
+    only the shapeless ``num_batches_tracked`` counters fit. Before, that counted as loaded
+    and the run trained from scratch (a tester's report: ``Loaded 12 of 78 tensors``)."""
+    path = tmp_path / "pointpillar_7728.pth"
+    torch.save({"model_state": random_upstream_state("openpcdet_pointpillar_kitti")}, path)
+    detector = get_detector("pointpillars").build("tiny", class_names=KITTI_CLASSES)
+    with pytest.raises(WeightsError, match=r"pointpillar_7728\.pth: none of the \d+ tensors"):
+        apply_init_specs(detector, [f"lidar={path}"])
+    kitti = get_detector("pointpillars").build("kitti", class_names=KITTI_CLASSES)
+    assert len(apply_init_specs(kitti, [f"lidar={path}"])[0].loaded) > 12  # the same file fits
+
+
+def test_a_checkpoint_holding_nan_is_refused_naming_it(tmp_path, random_upstream_state) -> None:
+    state = random_upstream_state("openpcdet_pointpillar_kitti")
+    key = next(k for k, v in state.items() if v.is_floating_point() and v.dim() > 1)
+    state[key] = torch.full_like(state[key], float("nan"))
+    path = tmp_path / "diverged.pth"
+    torch.save({"model_state": state}, path)
+    kitti = get_detector("pointpillars").build("kitti", class_names=KITTI_CLASSES)
+    before = {k: v.clone() for k, v in kitti.state_dict().items()}
+    with pytest.raises(WeightsError, match=r"diverged\.pth: NaN or infinity in 1 of its tensors"):
+        apply_init_specs(kitti, [f"lidar={path}"])
+    assert all(torch.equal(v, kitti.state_dict()[k]) for k, v in before.items())  # none loaded

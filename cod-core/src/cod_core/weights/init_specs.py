@@ -98,7 +98,9 @@ def apply_init_specs(model: nn.Module, specs: Sequence[str]) -> list[LoadReport]
         report = load_upstream_weights(
             model, spec.path, source=_SOURCES[spec.role], spconv_layout=spec.spconv_layout
         )
-        if not report.loaded:  # the run would train from scratch, saying so only in its log
+        weights = [k for k in report.loaded if not k.endswith("num_batches_tracked")]
+        if not weights:  # the run would train from scratch, saying so only in its log (BN
+            # step counters alone are no weights: a checkpoint of another model has them too)
             total = len(report.missing) + len(report.reinitialized) + len(report.shape_mismatched)
             raise WeightsError(
                 f"--init {spec.role}={spec.path}: none of the {total} tensors of {report.target}"

@@ -144,6 +144,15 @@ def load_upstream_weights(
             f"{report.shape_mismatched[0]}",
             path=state.path,
         )
+    bad = [
+        k for k, v in values.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())
+    ]
+    if bad:  # a diverged upstream run: training from it fails later as "loss is nan"
+        raise WeightsError(
+            f"NaN or infinity in {len(bad)} of its tensors ({', '.join(bad[:3])}): a checkpoint "
+            "of a diverged run?",
+            path=state.path,
+        )
     with torch.no_grad():
         for key, value in values.items():
             own[key].copy_(value)
