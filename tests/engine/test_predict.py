@@ -67,6 +67,10 @@ def test_every_method_writes_the_layout_that_cod_eval_reads(checkpoints, tmp_pat
         args += ["--image-checkpoint", str(checkpoints["image"])]
     code, output = _run(*args)
     assert code == 0, output
+    # the printed cod-eval command scores the model's class only (tiny: Car): its mAP is the
+    # Car AP, not a third of it
+    printed = " ".join(output.split())
+    assert printed.endswith(f"evaluate: cod-eval kitti {tmp_path}/label_2 {tmp_path} --classes Car")
     for sub in ("data", "image_only", "label_2"):
         assert sorted(p.stem for p in (tmp_path / sub).glob("*.txt")) == list(VAL_FRAMES)
     rows = _columns(tmp_path / "data")

@@ -82,6 +82,26 @@ def predict_command(checkpoint, method, image_checkpoint, dataset, data_root, sp
     except KeyboardInterrupt:  # the staging folder is removed; earlier results stay
         click.echo(f"interrupted; nothing written to {out}", err=True)
         sys.exit(130)
-    click.echo(
-        f"wrote {written}/data ({method}); evaluate: cod-eval kitti {written}/label_2 {written}"
-    )
+    click.echo(f"wrote {written}/data ({method}); evaluate: {_eval_command(Path(written))}")
+
+
+def _eval_command(written: Path) -> str:
+    """The cod-eval command that scores ``written``: with ``--classes`` the model's classes
+    when they are not cod-eval's default three (its mAP averages the classes it is given, so a
+    Car-only model's would be divided by 3)."""
+    import json
+    import shlex
+
+    from cod_eval.kitti_classes import DEFAULT_CLASSES, SUPPORTED_CLASSES
+
+    folder = shlex.quote(str(written))
+    command = f"cod-eval kitti {shlex.quote(str(written / 'label_2'))} {folder}"
+    try:
+        names = json.loads((written / "meta.json").read_text(encoding="utf-8"))["class_names"]
+    except (OSError, ValueError, KeyError):
+        return command
+    known = {c.lower(): c for c in SUPPORTED_CLASSES}
+    classes = [known[n.lower()] for n in names if n.lower() in known]
+    if classes and tuple(classes) != DEFAULT_CLASSES:
+        command += f" --classes {','.join(classes)}"
+    return command
