@@ -10,7 +10,7 @@ import torch
 from torch import nn
 
 from cod_core.engine.config import ConfigError
-from cod_core.errors import UnknownPluginError
+from cod_core.errors import CodInputError, UnknownPluginError
 
 __all__ = ["build_model", "count_parameters", "input_size", "model_identity", "unwrap"]
 
@@ -36,6 +36,19 @@ def _fusion_builder(name: str):
         raise ConfigError(
             f"model.kind needs cod_core.fusion.{name}, which this installation does not provide"
         ) from None
+
+
+def _plugin_of(spec: Mapping[str, Any], kind: str) -> str:
+    """``", plugin NAME"`` when a plugin, not cod-detectors, registered the 3D detector."""
+    if kind == "image":
+        return ""
+    from cod_core.plugins import get_detector
+
+    try:
+        plugin = get_detector(spec["detector"]).plugin
+    except Exception:  # only words for a message
+        return ""
+    return f", plugin {plugin}" if plugin and plugin != "cod-detectors" else ""
 
 
 def build_model(config: Mapping[str, Any]) -> nn.Module:
@@ -65,12 +78,16 @@ def build_model(config: Mapping[str, Any]) -> nn.Module:
             model = build(preset=spec["preset"], class_names=class_names, **overrides)
     except UnknownPluginError as err:
         raise ConfigError(f"model.detector: {err}") from None
-    except (KeyError, TypeError, ValueError) as err:
-        if isinstance(err, ConfigError):
-            raise
+    except CodInputError:
+        raise
+    except Exception as err:  # a builder's own failure (a plugin's, or a bad override's
+        # ZeroDivisionError / IndexError): one line naming the model and the plugin
         message = err.args[0] if isinstance(err, KeyError) and err.args else err
+        if not isinstance(err, (KeyError, TypeError, ValueError)):
+            message = f"building it failed: {type(err).__name__}: {err}"
         raise ConfigError(
-            f"model ({kind} {spec['detector']!r} {spec['preset']!r}): {message}"
+            f"model ({kind} {spec['detector']!r} {spec['preset']!r}{_plugin_of(spec, kind)}): "
+            f"{message}"
         ) from None
     if not isinstance(model, nn.Module):
         raise ConfigError(
