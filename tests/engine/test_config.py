@@ -88,7 +88,9 @@ def test_bad_files_are_one_line_errors(tmp_path):
         load_run_config(tmp_path / "missing.toml")
     loop = tmp_path / "loop.toml"
     loop.write_text('base = "loop.toml"\n')
-    with pytest.raises(ConfigError, match="nested bases"):
+    with pytest.raises(
+        ConfigError, match=r"loop\.toml: its bases form a cycle: loop\.toml -> loop"
+    ):
         load_run_config(loop)
 
 

@@ -10,14 +10,18 @@ options). A config file states only what differs from its base::
     lr = 2e-4
 
 :func:`load_run_config` returns the resolved config (a plain, JSON-serializable dict without
-``base``); :func:`dump_toml` writes it back as TOML.
+``base``); :func:`dump_toml` writes it back as TOML, :func:`override_text` an override that sets
+a value as it is (a path with quotes or backslashes too).
 """
 
 from __future__ import annotations
 
 import copy
+import datetime as dt
+import difflib
 import math
 import os
+import string
 import tomllib
 from collections.abc import Mapping, Sequence
 from importlib.resources import files
@@ -34,6 +38,7 @@ __all__ = [
     "apply_override",
     "dump_toml",
     "load_run_config",
+    "override_text",
 ]
 
 BUILTIN_CONFIGS = ("tiny", "kitti")
@@ -66,13 +71,15 @@ def _parse(text: str, source: str) -> dict[str, Any]:
         raise ConfigError(f"not valid TOML: {err}", path=source) from None
 
 
-def _read_layers(base_or_path: str | Path, *, relative_to: Path | None, depth: int) -> list[dict]:
-    """The config and its bases, root first."""
-    if depth > _MAX_BASE_DEPTH:
-        raise ConfigError(f"more than {_MAX_BASE_DEPTH} nested bases (a cycle?)", path=base_or_path)
+def _read_layers(
+    base_or_path: str | Path, *, relative_to: Path | None, chain: tuple[tuple[str, str], ...]
+) -> list[tuple[str, dict]]:
+    """The config and its bases as ``(source, table)``, root first; ``chain``: the
+    ``(identity, source)`` of the files that named this one as their base, first file first."""
     name = str(base_or_path)
     if name in BUILTIN_CONFIGS:
         layer, source, here = _parse(_builtin_text(name), f"<built-in {name}>"), name, None
+        identity = f"<built-in {name}>"
     else:
         path = Path(name)
         if relative_to is not None and not path.is_absolute():
@@ -80,20 +87,29 @@ def _read_layers(base_or_path: str | Path, *, relative_to: Path | None, depth: i
         if not path.is_file():
             what = "no such config file" if not path.exists() else "not a regular file"
             raise ConfigError(f"{what} (built-in configs: {', '.join(BUILTIN_CONFIGS)})", path=path)
+        source, identity, here = str(path), str(path.resolve()), path.parent
+        if identity in (known for known, _ in chain):
+            top = Path(chain[0][1]).parent  # the chain named from the first file's folder
+            cycle = " -> ".join(os.path.relpath(s, top) for s in [*(s for _, s in chain), source])
+            raise ConfigError(f"its bases form a cycle: {cycle}", path=chain[0][1])
+        if len(chain) >= _MAX_BASE_DEPTH:
+            raise ConfigError(f"more than {_MAX_BASE_DEPTH} nested bases (the next: {source})",
+                              path=chain[0][1])  # fmt: skip
         try:
             text = path.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as err:
             raise ConfigError(f"cannot read: {err}", path=path) from None
-        layer, source, here = _parse(text, str(path)), str(path), path.parent
+        layer = _parse(text, source)
     base = layer.pop("base", None)
     if base is None:
         if name != "tiny":  # every chain ends in the root config that defines the keys
             base = "tiny"
         else:
-            return [layer]
+            return [(source, layer)]
     if not isinstance(base, str):
         raise ConfigError("'base' must be a string (a built-in name or a path)", path=source)
-    return [*_read_layers(base, relative_to=here, depth=depth + 1), layer]
+    below = _read_layers(base, relative_to=here, chain=(*chain, (identity, source)))
+    return [*below, (source, layer)]
 
 
 def _is_open(dotted: str) -> bool:
@@ -123,13 +139,35 @@ def _check_type(dotted: str, value: Any, default: Any, source: str) -> Any:
     return value
 
 
+def _unknown_key(dotted: str, key: str, root: Mapping, prefix: str) -> str:
+    """The message of an unknown key, with the known key it is closest to, if any."""
+    close = difflib.get_close_matches(key, list(root), n=1)
+    if not close and not prefix:  # a key of a table given at the top: `--set lr=1e-3`
+        close = [f"{t}.{key}" for t, v in root.items() if isinstance(v, Mapping) and key in v]
+    hint = f"did you mean {prefix + close[0]!r}? " if close else ""
+    return f"unknown key {dotted!r} ({hint}known here: {', '.join(sorted(root))})"
+
+
+def _check_plain(dotted: str, value: Any, source: str) -> None:
+    """Refuse what TOML holds but a run config (JSON in checkpoints) does not: dates, times."""
+    if isinstance(value, dt.date | dt.time):
+        raise ConfigError(f"{dotted} is a TOML date or time ({value}); a run config holds "
+                          "strings, numbers, booleans, lists and tables (quote it)",
+                          path=source)  # fmt: skip
+    if isinstance(value, list):
+        for index, item in enumerate(value):
+            _check_plain(f"{dotted}[{index}]", item, source)
+    elif isinstance(value, dict):
+        for key, item in value.items():
+            _check_plain(f"{dotted}.{key}", item, source)
+
+
 def _merge(into: dict, layer: Mapping, *, root: Mapping | None, prefix: str, source: str) -> None:
     """Merge ``layer`` into ``into``; keys must exist in ``root`` (None inside open tables)."""
     for key, value in layer.items():
         dotted = f"{prefix}{key}"
         if root is not None and key not in root:
-            known = ", ".join(sorted(root))
-            raise ConfigError(f"unknown key {dotted!r} (known here: {known})", path=source)
+            raise ConfigError(_unknown_key(dotted, key, root, prefix), path=source)
         default = None if root is None else root[key]
         if isinstance(default, dict) or (root is None and isinstance(value, dict)):
             if not isinstance(value, dict):
@@ -138,17 +176,26 @@ def _merge(into: dict, layer: Mapping, *, root: Mapping | None, prefix: str, sou
             _merge(into.setdefault(key, {}), value, root=child_root, prefix=dotted + ".",
                    source=source)  # fmt: skip
         elif root is None:
+            _check_plain(dotted, value, source)
             into[key] = value
         else:
+            _check_plain(dotted, value, source)
             into[key] = _check_type(dotted, value, default, source)
 
 
-def _parse_override_value(text: str) -> Any:
-    """A TOML value (``2e-4``, ``true``, ``["Car"]``, ``"x"``), else the text as a string."""
+def _parse_override_value(key: str, text: str) -> Any:
+    """A TOML value (``2e-4``, ``true``, ``["Car"]``, ``"x"``), else the text as a string; text
+    that starts as a TOML string, list or table must be one."""
     try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
+        parsed = tomllib.loads(f"v = {text}")
+        if list(parsed) == ["v"]:  # not `1\nseed = 2`: the text after a newline is the value's
+            return parsed["v"]
+    except tomllib.TOMLDecodeError as err:
+        if text[:1] in ("'", '"', "[", "{"):
+            why = str(err).split(" (at line")[0]
+            raise ConfigError(f"--set {key}: {text!r} is not a valid TOML value ({why}); write a "
+                              "string as \"...\" with \\ and \" escaped") from None  # fmt: skip
+    return text
 
 
 def apply_override(config: dict, root: Mapping, override: str) -> None:
@@ -162,7 +209,7 @@ def apply_override(config: dict, root: Mapping, override: str) -> None:
     node = layer
     for part in parts[:-1]:
         node = node.setdefault(part, {})
-    node[parts[-1]] = _parse_override_value(raw.strip())
+    node[parts[-1]] = _parse_override_value(key, raw.strip())
     _merge(config, layer, root=root, prefix="", source=f"--set {key}")
 
 
@@ -176,9 +223,9 @@ def load_run_config(base_or_path: str | Path = "tiny", *, overrides: Sequence[st
     root = _parse(_builtin_text("tiny"), "<built-in tiny>")
     root.pop("base", None)
     config = copy.deepcopy(root)
-    layers = _read_layers(base_or_path, relative_to=None, depth=0)
-    for layer in layers[1:]:
-        _merge(config, layer, root=root, prefix="", source=str(base_or_path))
+    layers = _read_layers(base_or_path, relative_to=None, chain=())
+    for source, layer in layers[1:]:
+        _merge(config, layer, root=root, prefix="", source=source)
     for override in overrides:
         apply_override(config, root, override)
     _check_ranges(config)
@@ -190,6 +237,8 @@ def load_run_config(base_or_path: str | Path = "tiny", *, overrides: Sequence[st
 
 
 def _check_ranges(config: Mapping) -> None:
+    if not 0 <= config["seed"] < 2**32:  # numpy's seeds; FrameOrder's seed * 1_000_003 fits 64 bits
+        raise ConfigError(f"seed must be in [0, 2**32 - 1 = {2**32 - 1}], got {config['seed']}")
     opt = config["optimization"]
     for key in ("epochs", "max_steps", "warmup_steps"):
         if opt[key] < 0:
@@ -201,6 +250,9 @@ def _check_ranges(config: Mapping) -> None:
     for key in ("lr", "weight_decay", "backbone_lr_mult", "grad_clip"):
         if not math.isfinite(opt[key]) or opt[key] < 0:
             raise ConfigError(f"optimization.{key} must be a finite number >= 0, got {opt[key]}")
+    for key in ("warmup_start_factor", "min_lr_factor"):  # factors of lr; NaN fails too
+        if not 0.0 <= opt[key] <= 1.0:
+            raise ConfigError(f"optimization.{key} must be in [0, 1], got {opt[key]}")
     if not 0.0 <= opt["ema_decay"] < 1.0:
         raise ConfigError(f"optimization.ema_decay must be in [0, 1), got {opt['ema_decay']}")
     names = list(config["model"]["class_names"])
@@ -224,9 +276,19 @@ def _check_ranges(config: Mapping) -> None:
 
 
 # ---------------------------------------------------------------------------- TOML output
+_BARE = frozenset(string.ascii_letters + string.digits + "-_")
+_ESCAPES = {"\\": "\\\\", '"': '\\"', "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f",
+            "\r": "\\r"}  # fmt: skip
+
+
 def _toml_key(key: str) -> str:
-    bare = key and all(c.isalnum() or c in "-_" for c in key)
-    return key if bare else _toml_value(key)
+    return key if key and set(key) <= _BARE else _toml_value(key)
+
+
+def _toml_string(value: str) -> str:
+    """A TOML basic string: every control character escaped (TOML allows none raw but tab)."""
+    out = (_ESCAPES.get(c) or (f"\\u{ord(c):04x}" if c < " " or c == "\x7f" else c) for c in value)
+    return '"' + "".join(out) + '"'
 
 
 def _toml_value(value: Any) -> str:
@@ -241,13 +303,20 @@ def _toml_value(value: Any) -> str:
             return "inf" if value > 0 else "-inf"
         return repr(value)
     if isinstance(value, str):
-        escaped = value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
-        return f'"{escaped}"'
+        return _toml_string(value)
     if isinstance(value, list | tuple):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, Mapping):  # in a list: an inline table
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items()) + "}"
     if value is None:
         raise ValueError("TOML has no null; leave the key out")
     raise ValueError(f"cannot write {type(value).__name__} as TOML")
+
+
+def override_text(key: str, value: Any) -> str:
+    """The override ``key=value`` that sets ``key`` to ``value`` as it is (a string quoted and
+    escaped as TOML, whatever quotes, backslashes or spaces it holds)."""
+    return f"{key}={_toml_value(value)}"
 
 
 def dump_toml(config: Mapping[str, Any]) -> str:
