@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -31,11 +30,12 @@ unknown key is an error. Ctrl-C / SIGTERM saves a checkpoint; `--resume` continu
 
 
 def _overrides(**options: object) -> list[str]:
+    from cod_core.engine.config import override_text
+
     sets: list[str] = []
 
-    def put(key: str, value: object) -> None:
-        text = value if isinstance(value, int | float) else f"'{value}'"
-        sets.append(f"{key}={text}")
+    def put(key: str, value: object) -> None:  # a path as it is: quotes, backslashes and all
+        sets.append(override_text(key, value if isinstance(value, int | float) else str(value)))
 
     mapping = {
         "detector": "model.detector",
@@ -52,7 +52,7 @@ def _overrides(**options: object) -> list[str]:
         if options.get(name) is not None:
             put(key, options[name])
     if options.get("init"):
-        sets.append(f"model.init={json.dumps(list(options['init']))}")
+        sets.append(override_text("model.init", list(options["init"])))
     if options.get("image_only"):
         put("model.kind", "image")
     if options.get("lidar_only"):

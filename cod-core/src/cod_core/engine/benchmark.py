@@ -84,7 +84,7 @@ def run_train_benchmark(
 ) -> list[dict[str, Any]]:
     """One row per detector: ``step_fps`` (frames/s of a training step), ``step_ms`` (median),
     ``loader_fps`` (the DataLoader with the config's workers), ``ratio`` (loader / step)."""
-    from cod_core.engine.config import load_run_config
+    from cod_core.engine.config import load_run_config, override_text
     from cod_core.engine.data import build_dataset
     from cod_core.engine.models import build_model, input_size
     from cod_core.engine.threads import set_thread_pools
@@ -101,10 +101,10 @@ def run_train_benchmark(
         for done, name in enumerate(names):
             if progress is not None:
                 progress(done, len(names), f"{name} ({kind}, {preset})")
-            config = load_run_config(preset, overrides=[
-                f"model.kind={kind}", f"model.detector={name}", f"data.root='{data_root}'",
-                f"data.options.frames={frames}", "data.dataset=synthetic",
-            ])  # fmt: skip
+            settings = {"model.kind": kind, "model.detector": name, "data.root": str(data_root),
+                        "data.options.frames": frames, "data.dataset": "synthetic"}  # fmt: skip
+            config = load_run_config(preset, overrides=[override_text(k, v)
+                                                        for k, v in settings.items()])  # fmt: skip
             set_thread_pools(config["runtime"]["threads"])
             dataset = build_dataset(config, "train", train=True)
             step_fps, step_ms = _step_rate(config, dataset, steps=steps, warmup=warmup)
