@@ -1,5 +1,6 @@
 """``cod train`` options: a data root is passed on as it is (quotes, backslashes, spaces), as
-``cod bench train`` passes its own."""
+``cod bench train`` passes its own; ``--epochs`` that the config's max_steps would leave unused
+is an error."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import pytest
 from click.testing import CliRunner
 
 from cod_core.cli.main import build_cli
+from cod_core.engine import dump_toml, load_run_config
 
 ODD = 'odd/o\'brien "synth" back\\slash dir'
 
@@ -48,3 +50,29 @@ def test_bench_train_passes_its_data_root_as_it_is(tmp_path, monkeypatch):
     with pytest.raises(LoadedError):
         run_train_benchmark(data_root=tmp_path / ODD, detectors=["pointpillars"])
     assert seen[0]["data"]["root"] == str(tmp_path / ODD)
+
+
+def _saved_run(tmp_path, *overrides: str):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "config.toml").write_text(dump_toml(load_run_config("tiny", overrides=overrides)))
+    return out
+
+
+def test_epochs_that_max_steps_would_leave_unused_is_an_error(tmp_path):
+    # a resumed `--max-steps 2` run trained 2 steps with --epochs 3 and recorded epochs = 3
+    out = _saved_run(tmp_path, "optimization.max_steps=2")
+    result = _cod("train", "--out", out, "--resume", "--epochs", "3", "--print-config")
+    assert result.exit_code != 0
+    assert result.output.strip().splitlines() == [
+        "Error: --epochs 3 would not be used: optimization.max_steps = 2 stops the run first; "
+        "add --max-steps 0 to train by epochs"
+    ]
+    fresh = _cod("train", "--set", "optimization.max_steps=5", "--epochs", "2", "--print-config")
+    assert "Error: --epochs 2 would not be used" in fresh.output
+    by_epochs = _printed("--out", out, "--resume", "--epochs", "3", "--max-steps", "0")
+    assert by_epochs["optimization"]["epochs"] == 3
+    assert by_epochs["optimization"]["max_steps"] == 0
+    both = _printed("--out", out, "--resume", "--epochs", "3", "--max-steps", "4")
+    assert both["optimization"]["max_steps"] == 4
+    assert _printed("--epochs", "3")["optimization"]["epochs"] == 3  # tiny: max_steps 0

@@ -88,6 +88,14 @@ def _strip_devices(argv: list[str]) -> list[str]:
     return out
 
 
+def _check_epochs(options: dict, config: dict) -> None:
+    """``--epochs`` where the config's max_steps ends the run: an error, not an ignored option."""
+    max_steps = config["optimization"]["max_steps"]
+    if options["epochs"] is not None and options["max_steps"] is None and max_steps > 0:
+        fail(f"--epochs {options['epochs']} would not be used: optimization.max_steps = "
+             f"{max_steps} stops the run first; add --max-steps 0 to train by epochs")  # fmt: skip
+
+
 @click.command("train", epilog=EXAMPLES, context_settings={"help_option_names": ["-h", "--help"]})
 @click.option(
     "--config", "config_file", default=None, help="Run config: a TOML file, or tiny/kitti."
@@ -98,7 +106,8 @@ def _strip_devices(argv: list[str]) -> list[str]:
 @click.option("--dataset", default=None, help="Registered dataset (`cod datasets`).")
 @click.option("--data-root", type=click.Path(path_type=Path), default=None, help="Dataset root.")
 @click.option("--epochs", type=click.IntRange(min=1), default=None, help="Training epochs.")
-@click.option("--max-steps", type=click.IntRange(min=1), default=None, help="Stop after N steps.")
+@click.option("--max-steps", type=click.IntRange(min=0), default=None,
+              help="Stop after N steps (0: train --epochs).")  # fmt: skip
 @click.option("--batch-size", type=click.IntRange(min=1), default=None, help="Frames per step.")
 @click.option("--workers", type=click.IntRange(min=0), default=None, help="DataLoader workers.")
 @click.option("--seed", type=int, default=None, help="Run seed.")
@@ -133,6 +142,7 @@ def train_command(config_file, preset, sets, out, resume, devices, print_config,
     with input_errors():
         config = load_run_config(base,
                                  overrides=[*_overrides(**options), *sets])  # fmt: skip
+    _check_epochs(options, config)
     if print_config:
         click.echo(dump_toml(config), nl=False)
         return
