@@ -1,5 +1,5 @@
-"""A model builder that fails (a plugin's, or a built-in given a bad override) is one line that
-names the model and the plugin, not a traceback (a tester's report)."""
+"""A model or dataset builder that fails (a plugin's, or a built-in given a bad override) is one
+line that names the model or dataset and the plugin, not a traceback (a tester's report)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,10 @@ import pytest
 
 from cod_core.engine import load_run_config
 from cod_core.engine.config import ConfigError
+from cod_core.engine.data import build_dataset
 from cod_core.engine.models import build_model
-from cod_core.plugins import DetectorSpec
+from cod_core.errors import CodInputError
+from cod_core.plugins import DatasetSpec, DetectorSpec
 
 
 def _config(*overrides: str) -> dict:
@@ -48,3 +50,27 @@ def test_a_bad_override_of_a_built_in_is_one_line(voxel_size, error):
     text = str(err.value)
     assert "\n" not in text
     assert text.startswith(f"model (lidar 'pointpillars' 'tiny'): building it failed: {error}: ")
+
+
+@pytest.mark.parametrize(
+    ("build", "message"),
+    [
+        (lambda root, split, **options: 1 / 0, "failed to open split 'train': ZeroDivisionError: "),
+        (lambda root, split, **options: 7, "built a int, not a sequence of frames"),
+    ],
+)
+def test_a_plugin_dataset_that_fails_or_builds_no_frames_is_one_line(
+    cod_plugin, tmp_path, build, message
+):
+    class Broken:
+        @staticmethod
+        def cod_register_datasets(register):
+            register(DatasetSpec(name="broken", description="", build=build))
+
+    cod_plugin(Broken, name="broken-plugin")
+    config = _config("data.dataset='broken'", f"data.root='{tmp_path}'")
+    with pytest.raises(CodInputError) as err:
+        build_dataset(config, "train", train=True)
+    text = str(err.value)
+    assert "\n" not in text and str(tmp_path) in text
+    assert "dataset 'broken' (plugin (in-process)) " in text and message in text

@@ -75,6 +75,20 @@ def build_dataset(
         raise CodInputError(
             f"dataset {data['dataset']!r} rejects the options {sorted(data['options'])}: {err}"
         ) from None
+    except (CodInputError, OSError):
+        raise
+    except Exception as err:  # a plugin adapter's own failure: one line naming it
+        raise CodInputError(
+            f"dataset {data['dataset']!r}{_plugin_of(data['dataset'])} failed to open split "
+            f"{split!r}: {type(err).__name__}: {err}",
+            path=data["root"],
+        ) from None
+    if not hasattr(dataset, "__len__") or not hasattr(dataset, "__getitem__"):
+        raise CodInputError(
+            f"dataset {data['dataset']!r}{_plugin_of(data['dataset'])} built a "
+            f"{type(dataset).__name__}, not a sequence of frames",
+            path=data["root"],
+        )
     if len(dataset) == 0:
         raise CodInputError(f"split {split!r} holds no frames", path=data["root"])
     if train and data["noise_per_epoch"] and hasattr(dataset, "draw_noise_per_epoch"):
@@ -89,6 +103,14 @@ def build_dataset(
     if train and data["cache_frames"] and hasattr(dataset, "keep_frames_in_memory"):
         dataset.keep_frames_in_memory()
     return dataset
+
+
+def _plugin_of(name: str) -> str:
+    """``" (plugin NAME)"`` when a plugin, not cod-datasets, registered the dataset adapter."""
+    from cod_core.plugins import get_dataset
+
+    plugin = get_dataset(name).plugin
+    return f" (plugin {plugin})" if plugin and plugin != "cod-datasets" else ""
 
 
 class LoadFailure:
