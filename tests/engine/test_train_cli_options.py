@@ -1,10 +1,12 @@
 """``cod train`` options: a data root is passed on as it is (quotes, backslashes, spaces), as
 ``cod bench train`` passes its own; ``--epochs`` that the config's max_steps would leave unused
-is an error."""
+is an error; the config's ``runtime.devices`` launches the processes ``--devices`` would."""
 
 from __future__ import annotations
 
+import sys
 import tomllib
+from types import SimpleNamespace
 
 import pytest
 from click.testing import CliRunner
@@ -76,3 +78,43 @@ def test_epochs_that_max_steps_would_leave_unused_is_an_error(tmp_path):
     both = _printed("--out", out, "--resume", "--epochs", "3", "--max-steps", "4")
     assert both["optimization"]["max_steps"] == 4
     assert _printed("--epochs", "3")["optimization"]["epochs"] == 3  # tiny: max_steps 0
+
+
+def _runs(monkeypatch, argv: list[str]) -> list:
+    """What ``cod train ARGV`` launched: ``("torchrun", devices, argv)`` or ``("train", config)``,
+    with both stubbed out."""
+    import cod_core.cli.train as train_cli
+    import cod_core.engine
+
+    calls: list = []
+    monkeypatch.setattr(sys, "argv", ["cod", "train", *argv])
+    monkeypatch.setattr(train_cli, "_launch_distributed",
+                        lambda devices, args: calls.append(("torchrun", devices, args)) or 0)  # fmt: skip
+
+    def train(config, **_):
+        calls.append(("train", config))
+        return SimpleNamespace(interrupted=False, steps=1, last_checkpoint="last.pt",
+                               best_checkpoint=None, history=[])  # fmt: skip
+
+    monkeypatch.setattr(cod_core.engine, "train", train)
+    result = _cod("train", *argv)
+    assert result.exit_code == 0, result.output
+    return calls
+
+
+def test_the_configs_devices_launch_torchrun_as_devices_does(tmp_path, monkeypatch):
+    # `[runtime] devices = 4` in a config ran one process before
+    config = tmp_path / "four.toml"
+    config.write_text("[runtime]\ndevices = 2\n")
+    monkeypatch.delenv("WORLD_SIZE", raising=False)
+    out = str(tmp_path / "run")
+    calls = _runs(monkeypatch, ["--config", str(config), "--out", out])
+    assert calls == [("torchrun", 2, ["--config", str(config), "--out", out])]
+    assert _runs(monkeypatch, ["--devices", "3", "--out", out])[0][:2] == ("torchrun", 3)
+    single = _runs(monkeypatch, ["--config", str(config), "--devices", "1", "--out", out])
+    assert single[0][0] == "train" and single[0][1]["runtime"]["devices"] == 1
+    monkeypatch.setenv("WORLD_SIZE", "2")  # under torchrun: each process trains
+    under = _runs(monkeypatch, ["--config", str(config), "--out", out])
+    assert under[0][0] == "train" and under[0][1]["runtime"]["devices"] == 2
+    assert _printed("--config", config)["runtime"]["devices"] == 2
+    assert _printed("--config", config, "--devices", "1")["runtime"]["devices"] == 1

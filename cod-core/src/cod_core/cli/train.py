@@ -47,6 +47,7 @@ def _overrides(**options: object) -> list[str]:
         "calib_noise": "data.calibration_noise",
         "seed": "seed",
         "workers": "runtime.num_workers",
+        "devices": "runtime.devices",
     }
     for name, key in mapping.items():
         if options.get(name) is not None:
@@ -122,11 +123,12 @@ def _check_epochs(options: dict, config: dict) -> None:
 @click.option("--out", type=click.Path(path_type=Path), default=Path("runs/train"),
               show_default=True, help="Run folder (checkpoints/, log.jsonl, config.toml).")  # fmt: skip
 @click.option("--resume", is_flag=True, help="Continue from OUT/checkpoints/last.pt.")
-@click.option("--devices", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Processes (GPUs, or CPU processes with gloo) via torchrun.")  # fmt: skip
+@click.option("--devices", type=click.IntRange(min=1), default=None,
+              help="Processes (GPUs, or CPU processes with gloo) via torchrun; default the "
+                   "config's runtime.devices (1).")  # fmt: skip
 @click.option("--print-config", is_flag=True, help="Print the resolved config and exit.")
 @click.option("--no-progress", is_flag=True, help="No progress bar.")
-def train_command(config_file, preset, sets, out, resume, devices, print_config, no_progress,
+def train_command(config_file, preset, sets, out, resume, print_config, no_progress,
                   **options) -> None:  # fmt: skip
     """Train a model from a run config; checkpoints are saved atomically every epoch."""
     if options["image_only"] and options["lidar_only"]:
@@ -146,6 +148,7 @@ def train_command(config_file, preset, sets, out, resume, devices, print_config,
     if print_config:
         click.echo(dump_toml(config), nl=False)
         return
+    devices = config["runtime"]["devices"]  # --devices, else the config's
     if devices > 1 and "WORLD_SIZE" not in os.environ:
         sys.exit(_launch_distributed(devices, _strip_devices(_forwarded_argv())))
     from cod_core.engine import train
