@@ -93,3 +93,13 @@ def test_a_bad_validation_split_fails_before_training(run_config, tmp_path):
         train(run_config("data.val_split='vall'", "optimization.max_steps=2"), out_dir=tmp_path,
               progress=False)  # fmt: skip
     assert not (tmp_path / "log.jsonl").exists() or not _lrs(tmp_path)  # no step trained
+
+
+def test_a_resume_that_rebuilds_another_model_says_how_to_resume(run_config, tmp_path):
+    train(run_config("optimization.max_steps=1"), out_dir=tmp_path, progress=False)
+    with pytest.raises(CheckpointError, match="checkpoint of another model: class_names") as err:
+        train(run_config("optimization.max_steps=2", "model.class_names=['Car','Cyclist']"),
+              out_dir=tmp_path, progress=False, resume=True)  # fmt: skip
+    assert "--resume` without --config, --preset or --init reads the run's own config.toml" in (
+        str(err.value)
+    )

@@ -169,14 +169,24 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     return state
 
 
-def check_identity(state: Mapping[str, Any], expected: Mapping[str, Any], *, path: Path) -> None:
-    """Raise :class:`CheckpointError` if the checkpoint's model is not ``expected``."""
+#: what a resume that rebuilt another model should do instead
+RESUME_HINT = (
+    "; `cod train --out RUN --resume` without --config, --preset or --init reads the run's own "
+    "config.toml"
+)
+
+
+def check_identity(
+    state: Mapping[str, Any], expected: Mapping[str, Any], *, path: Path, hint: str = ""
+) -> None:
+    """Raise :class:`CheckpointError` if the checkpoint's model is not ``expected`` (``hint``:
+    words appended to the message)."""
     found = state["identity"]
     for key in ("kind", "detector", "preset", "class_names", "overrides"):
         if found.get(key) != expected.get(key):
             raise CheckpointError(
                 f"checkpoint of another model: {key} is {found.get(key)!r}, "
-                f"expected {expected.get(key)!r}",
+                f"expected {expected.get(key)!r}{hint}",
                 path=path,
             )
 

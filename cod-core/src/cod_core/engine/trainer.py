@@ -26,6 +26,7 @@ from torch import nn
 
 from cod_core.engine.batchnorm import with_precise_batchnorm
 from cod_core.engine.checkpoint import (
+    RESUME_HINT,
     CheckpointError,
     capture_rng,
     check_identity,
@@ -207,7 +208,7 @@ class _Run:
     def resume(self) -> None:
         path = self.checkpoints / "last.pt"
         state = read_checkpoint(path)
-        check_identity(state, model_identity(self.config), path=path)
+        check_identity(state, model_identity(self.config), path=path, hint=RESUME_HINT)
         check_resumed_optimization(state, self.config["optimization"], path=path)
         try:
             self.model.load_state_dict(state["model"])
