@@ -2,17 +2,10 @@
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
 from cod_core.benchmark.plan import CLASS_NAMES, KITTI_DEFAULT_EPOCHS, RunPlan, Training
-
-
-def _toml_value(value: Any) -> str:
-    """A TOML literal (JSON's spelling of strings, numbers, booleans and arrays is TOML's)."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    return json.dumps(value)
+from cod_core.engine.config import override_text
 
 
 def training_overrides(*, plan: RunPlan, training: Training, data: dict[str, Any]) -> list[str]:
@@ -48,7 +41,8 @@ def training_overrides(*, plan: RunPlan, training: Training, data: dict[str, Any
         values["runtime.num_workers"] = 0
         # the small synthetic set is read once, not once per epoch (the loader is in-process)
         values["data.cache_frames"] = True
-    return [f"{key}={_toml_value(v)}" for key, v in values.items()]
+    # TOML's own escaping: json.dumps wrote an emoji in a path as surrogates TOML refuses
+    return [override_text(key, v) for key, v in values.items()]
 
 
 def config_base(plan: RunPlan) -> str:
