@@ -303,6 +303,19 @@ def test_cod_and_matching_cannot_share_a_pass(checkpoints, tmp_path):
         )  # fmt: skip
 
 
+def _fail_rename(monkeypatch, *, at: int) -> None:
+    """Make the ``at``-th ``Path.rename`` from now on raise OSError("disk gone")."""
+    real_rename, calls = Path.rename, []
+
+    def rename(self, target):
+        calls.append(self.name)
+        if len(calls) == at:
+            raise OSError("disk gone")
+        return real_rename(self, target)
+
+    monkeypatch.setattr(Path, "rename", rename)
+
+
 def test_a_first_publish_cut_short_leaves_a_folder_the_next_prediction_takes(
     checkpoints, tmp_path, monkeypatch
 ):
@@ -310,16 +323,7 @@ def test_a_first_publish_cut_short_leaves_a_folder_the_next_prediction_takes(
     folders moved leaves meta.json, so the folder is recognized as a prediction's (before,
     data/ without meta.json would be refused as the user's)."""
     out = tmp_path / "fresh"
-    real_rename = Path.rename
-    calls = []
-
-    def rename_once_then_fail(self, target):
-        calls.append(self.name)
-        if len(calls) == 2:  # data/ moved, label_2/ not yet
-            raise OSError("disk gone")
-        return real_rename(self, target)
-
-    monkeypatch.setattr(Path, "rename", rename_once_then_fail)
+    _fail_rename(monkeypatch, at=2)  # data/ moved, label_2/ not yet
     with pytest.raises(OSError, match="disk gone"):
         predict(checkpoint=checkpoints["lidar"], out_dir=out, method="projection", progress=False)
     monkeypatch.undo()
@@ -341,15 +345,7 @@ def test_a_publish_cut_short_over_earlier_results_is_finished_whole(
     reference = predict(checkpoint=lidar, out_dir=tmp_path / "ref", method="projection",
                         calib_noise=noise, progress=False)  # fmt: skip
     out = predict(checkpoint=lidar, out_dir=tmp_path / "out", method="projection", progress=False)
-    real_rename, calls = Path.rename, []
-
-    def fail_at_the_third_rename(self, target):
-        calls.append(self.name)
-        if len(calls) == 3:  # data/ swapped, label_2/ not yet
-            raise OSError("disk gone")
-        return real_rename(self, target)
-
-    monkeypatch.setattr(Path, "rename", fail_at_the_third_rename)
+    _fail_rename(monkeypatch, at=3)  # data/ swapped, label_2/ not yet
     with pytest.raises(OSError, match="disk gone"):
         predict(checkpoint=lidar, out_dir=out, method="projection", calib_noise=noise,
                 progress=False)  # fmt: skip
@@ -366,8 +362,7 @@ def test_a_publish_cut_short_over_earlier_results_is_finished_whole(
     )
     assert not finish_interrupted_publish(out)  # nothing left to finish
     # the same cut, then the next prediction: it finishes the publish and replaces it
-    monkeypatch.setattr(Path, "rename", fail_at_the_third_rename)
-    calls.clear()
+    _fail_rename(monkeypatch, at=3)
     with pytest.raises(OSError, match="disk gone"):
         predict(checkpoint=lidar, out_dir=out, method="projection", progress=False)
     monkeypatch.undo()
