@@ -97,6 +97,8 @@ def test_zero_box_size_is_accepted_as_for_kitti(dair_copy):
         (_set("rotation", 10**400), "object 0: rotation is too large for float32"),
         (lambda objects: objects[0]["2d_box"].pop("ymax"), "object 0: 2d_box lacks key 'ymax'"),
         (lambda objects: objects[0].pop("rotation"), "object 0 lacks key 'rotation'"),
+        # float() reads "1_5" as 15: a 15 m box without a word
+        (_set("3d_dimensions.h", "1_5"), "object 0: 3d_dimensions.h is a string ('1_5'), not a"),
     ],
     ids=[
         "location-null",
@@ -114,6 +116,7 @@ def test_zero_box_size_is_accepted_as_for_kitti(dair_copy):
         "rotation-huge-int",
         "box2d-partial",
         "no-rotation",
+        "underscore-number",
     ],
 )
 def test_wrong_json_type_names_object_key_and_types(dair_copy, edit, message):
@@ -134,6 +137,7 @@ def test_wrong_json_type_names_object_key_and_types(dair_copy, edit, message):
         (0.5, "a number (0.5)"),
         (True, "a boolean (true)"),
         (None, "null"),
+        ("0_1", "a string ('0_1')"),
     ],
 )
 def test_state_outside_0_1_2_is_an_error(dair_copy, key, value, found):

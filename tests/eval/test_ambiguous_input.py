@@ -186,3 +186,18 @@ def test_a_result_file_named_by_number_is_its_frame(tmp_path: Path) -> None:
     for i in (1, 3):
         (res / f"{i}.txt").rename(res / f"{i:06d}.txt")
     assert renamed == evaluate_kitti(gt, res).ap["Car"]["bbox"].r40
+
+
+def test_numbered_result_files_in_data_are_found_beside_another_txt(tmp_path: Path) -> None:
+    """``OUT/notes.txt`` beside ``OUT/data/0.txt``: the results are data/'s (the folder was
+    chosen by exact names, and every frame counted as without detections); ``OUT/3.txt``
+    beside ``OUT/data/000003.txt`` is ambiguous, as ``OUT/000003.txt`` is."""
+    gt, res = _folders(tmp_path, frames=4)
+    for i in range(4):
+        (res / f"{i:06d}.txt").rename(res / f"{i}.txt")
+    (res.parent / "notes.txt").write_text("my notes\n")
+    loaded = load_kitti_dirs(gt, res.parent)
+    assert loaded.missing_results == [] and [len(d) for d in loaded.dt] == [1, 1, 1, 1]
+    (res.parent / "3.txt").write_text(RESULT + "\n")
+    with pytest.raises(KittiFormatError, match="ambiguous result folder"):
+        load_kitti_dirs(gt, res.parent)

@@ -65,8 +65,8 @@ def _number(value: Any, *, key: str, path: Path, index: int) -> float:
     """``value`` as a float that is finite and fits float32 (boxes are stored as float32);
     a JSON boolean is no number (Python would read ``true`` as 1)."""
     try:
-        if isinstance(value, bool):
-            raise TypeError
+        if isinstance(value, bool) or (isinstance(value, str) and "_" in value):
+            raise TypeError  # float() reads "1_5" as 15
         out = float(value)
     except (TypeError, ValueError):
         raise CodInputError(
@@ -164,7 +164,7 @@ def _state(obj: dict[str, Any], key: str, *, path: Path, index: int) -> int:
     number = None
     if isinstance(value, (int, float, str)) and not isinstance(value, bool):
         with contextlib.suppress(ValueError, OverflowError):
-            number = float(value)
+            number = float(value) if "_" not in str(value) else None  # float("0_1") is 1
     if number not in (0.0, 1.0, 2.0):
         raise CodInputError(
             f"object {index}: {key} is {_json_kind(value)}, expected 0, 1 or 2", path=path

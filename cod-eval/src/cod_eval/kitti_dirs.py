@@ -150,9 +150,10 @@ def resolve_result_dir(result_dir: str | Path, frame_ids: Sequence[str] | None =
     if not own:
         return data
     inside = _txt_names(data)
-    if frame_ids is not None:
-        wanted = {f"{fid}.txt" for fid in frame_ids}
-        own, inside = own & wanted, inside & wanted
+    if frame_ids is not None:  # by the frame a name gives (``3.txt`` is frame 000003's)
+        wanted = {_frame_key(fid) for fid in frame_ids}
+        own = {n for n in own if _frame_key(n[: -len(".txt")]) in wanted}
+        inside = {n for n in inside if _frame_key(n[: -len(".txt")]) in wanted}
     if own and inside:
         raise KittiFormatError(
             f"ambiguous result folder: it holds result files ({_examples(own)}) and so does "
