@@ -74,3 +74,10 @@ def test_a_plugin_dataset_that_fails_or_builds_no_frames_is_one_line(
     text = str(err.value)
     assert "\n" not in text and str(tmp_path) in text
     assert "dataset 'broken' (plugin (in-process)) " in text and message in text
+
+
+def test_cod_debug_keeps_a_builders_traceback(monkeypatch):
+    """A bug in a builder is no input error: COD_DEBUG=1 lets the original exception through."""
+    monkeypatch.setenv("COD_DEBUG", "1")
+    with pytest.raises(ZeroDivisionError):
+        build_model(_config("model.overrides.voxel_size=[0.0, 0.0, 0.0]"))

@@ -23,6 +23,13 @@ def _lrs(out) -> list[float]:
     return [r["lr"] for r in records if r.get("type") == "train"]
 
 
+def _printed_config(run_config) -> str:
+    """What ``cod train --print-config`` gives: a resolved config, without the header."""
+    from cod_core.engine import dump_toml
+
+    return "# my edits\n" + dump_toml(run_config("optimization.max_steps=1"))
+
+
 @pytest.mark.parametrize(
     ("name", "text", "message"),
     [
@@ -32,15 +39,27 @@ def _lrs(out) -> list[float]:
             "no training wrote",
         ),
         ("log.jsonl", "precious\n", "is no training's log"),
+        ("config.toml", "printed", "no training wrote"),  # --print-config's, edited: no log
     ],
 )
 def test_a_new_training_keeps_files_no_training_wrote(run_config, tmp_path, name, text, message):
+    text = _printed_config(run_config) if text == "printed" else text
     (tmp_path / name).write_text(text)
     with pytest.raises(CodInputError, match=message) as err:
         train(run_config("optimization.max_steps=1"), out_dir=tmp_path, progress=False)
     assert str(tmp_path / name) in str(err.value) and "\n" not in str(err.value)
     assert (tmp_path / name).read_text() == text
     assert not (tmp_path / "checkpoints").exists()
+
+
+def test_a_failed_setup_keeps_the_log_of_the_run_it_would_replace(run_config, tmp_path):
+    train(run_config("optimization.max_steps=1"), out_dir=tmp_path, progress=False)
+    (tmp_path / "checkpoints" / "last.pt").unlink()  # as if it had stopped before saving
+    log = (tmp_path / "log.jsonl").read_text()
+    with pytest.raises(CodInputError, match="vall"):
+        train(run_config("data.val_split='vall'"), out_dir=tmp_path, progress=False)
+    assert (tmp_path / "log.jsonl").read_text() == log
+    assert not list(tmp_path.glob(".log.jsonl*"))
 
 
 def test_a_run_stopped_before_its_first_checkpoint_is_replaced(run_config, tmp_path):
@@ -86,6 +105,16 @@ def test_a_resumed_schedule_shorter_than_the_new_budget_says_so(run_config, tmp_
     lrs = _lrs(tmp_path)  # logged after each step: the next step's rate
     floor = 0.1 * run_config()["optimization"]["lr"]
     assert len(lrs) == 4 and all(math.isclose(lr, floor) for lr in lrs[1:]) and lrs[0] > floor
+
+
+def test_a_resumed_schedule_longer_than_the_new_budget_says_so(run_config, tmp_path, capsys):
+    cosine = ("optimization.schedule='cosine'", "optimization.max_steps=4")
+    train(run_config(*cosine), out_dir=tmp_path, progress=False, stop_at_step=1)
+    capsys.readouterr()
+    train(run_config(*cosine, "optimization.max_steps=2"), out_dir=tmp_path, progress=False,
+          resume=True)  # fmt: skip
+    warned = " ".join(capsys.readouterr().err.split())
+    assert "cosine schedule was planned for 4 steps; the run stops at step 2, at " in warned
 
 
 def test_a_bad_validation_split_fails_before_training(run_config, tmp_path):

@@ -4,6 +4,7 @@ workers collate frames into a :class:`~cod_core.structures.Batch` at the model's
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
@@ -77,7 +78,9 @@ def build_dataset(
         ) from None
     except (CodInputError, OSError):
         raise
-    except Exception as err:  # a plugin adapter's own failure: one line naming it
+    except Exception as err:  # an adapter's own failure: one line naming it (COD_DEBUG=1:
+        if os.environ.get("COD_DEBUG"):  # the traceback)
+            raise
         raise CodInputError(
             f"dataset {data['dataset']!r}{_plugin_of(data['dataset'])} failed to open split "
             f"{split!r}: {type(err).__name__}: {err}",

@@ -3,6 +3,7 @@ a bare RT-DETR (``image``), built from the config's ``model`` table."""
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from typing import Any
 
@@ -81,7 +82,10 @@ def build_model(config: Mapping[str, Any]) -> nn.Module:
     except CodInputError:
         raise
     except Exception as err:  # a builder's own failure (a plugin's, or a bad override's
-        # ZeroDivisionError / IndexError): one line naming the model and the plugin
+        # ZeroDivisionError / IndexError): one line naming the model and the plugin, or with
+        # COD_DEBUG=1 the traceback (a bug in a builder is not the user's input)
+        if os.environ.get("COD_DEBUG"):
+            raise
         message = err.args[0] if isinstance(err, KeyError) and err.args else err
         if not isinstance(err, (KeyError, TypeError, ValueError)):
             message = f"building it failed: {type(err).__name__}: {err}"

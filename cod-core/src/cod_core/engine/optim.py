@@ -129,18 +129,24 @@ def build_scheduler(
 
 
 def schedule_end_note(scheduler: torch.optim.lr_scheduler.LambdaLR, total_steps: int) -> str | None:
-    """A warning when a resumed schedule (restored with its own length) ends before this
-    run's ``total_steps``: the steps after its end keep its last learning rate."""
+    """A warning when a resumed schedule (restored with its own length) was planned for
+    another length than this run's ``total_steps``: after its end the steps keep its last
+    learning rate; before its end the run stops without having annealed."""
     factor = scheduler.lr_lambdas[0]
     if not isinstance(factor, LearningRateFactor) or factor.schedule == "constant":
         return None
-    if factor.total_steps >= total_steps:
-        return None
-    return (
-        f"the resumed {factor.schedule} schedule was planned for {factor.total_steps} steps; "
-        f"steps {factor.total_steps + 1}-{total_steps} keep its last learning rate "
-        f"({factor(factor.total_steps):g} x lr)"
-    )
+    planned = f"the resumed {factor.schedule} schedule was planned for {factor.total_steps} steps"
+    if factor.total_steps < total_steps:
+        return (
+            f"{planned}; steps {factor.total_steps + 1}-{total_steps} keep its last learning "
+            f"rate ({factor(factor.total_steps):g} x lr)"
+        )
+    if factor.total_steps > total_steps:
+        return (
+            f"{planned}; the run stops at step {total_steps}, at {factor(total_steps):g} x lr "
+            f"instead of its last {factor(factor.total_steps):g} x lr"
+        )
+    return None
 
 
 def clip_gradients(model: nn.Module, max_norm: float) -> None:

@@ -11,8 +11,10 @@ log of something else would be deleted.
 from __future__ import annotations
 
 import json
+import os
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +22,7 @@ from cod_core.engine.config import dump_toml
 from cod_core.errors import CodInputError
 from cod_eval.atomic import atomic_write_text
 
-__all__ = ["CONFIG_HEADER", "check_run_folder", "clear_unfinished_run", "write_run_config"]
+__all__ = ["CONFIG_HEADER", "check_run_folder", "replacing_unfinished_run", "write_run_config"]
 
 CONFIG_HEADER = (
     "# the resolved config of this run, written by cod train (cod train --resume reads it)\n"
@@ -31,7 +33,9 @@ _RESOLVED_TABLES = ("model", "data", "optimization", "runtime", "eval")
 
 def _written_by_a_training(config_toml: Path) -> bool:
     """Whether ``config_toml`` is a resolved config a training wrote: with the header, or (from
-    before the header) a TOML file with every table of a resolved config and no ``base``."""
+    before the header) a TOML file with every table of a resolved config and no ``base`` beside
+    a training's log (``cod train --print-config > config.toml`` gives such a file too, and a
+    user may have added comments to it)."""
     try:
         text = config_toml.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError):
@@ -42,7 +46,9 @@ def _written_by_a_training(config_toml: Path) -> bool:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError:
         return False
-    return "base" not in data and all(isinstance(data.get(t), dict) for t in _RESOLVED_TABLES)
+    resolved = "base" not in data and all(isinstance(data.get(t), dict) for t in _RESOLVED_TABLES)
+    log = config_toml.parent / "log.jsonl"
+    return resolved and log.is_file() and _log_of_a_training(log)
 
 
 def _log_of_a_training(log: Path) -> bool:
@@ -86,10 +92,23 @@ def check_run_folder(out_dir: Path, *, resume: bool) -> None:
         )
 
 
-def clear_unfinished_run(out_dir: Path) -> None:
-    """Remove the log of a run that stopped before its first checkpoint (checked by
-    :func:`check_run_folder`), before a new training writes its own."""
-    (out_dir / "log.jsonl").unlink(missing_ok=True)
+@contextmanager
+def replacing_unfinished_run(out_dir: Path, *, enabled: bool) -> Iterator[None]:
+    """Set the log of a run that stopped before its first checkpoint (checked by
+    :func:`check_run_folder`) aside while a new training is set up, and remove it once the
+    setup succeeded; a setup that fails (a bad split, say) puts it back."""
+    log, aside = out_dir / "log.jsonl", out_dir / ".log.jsonl.unfinished"
+    moved = enabled and log.exists()
+    if moved:
+        os.replace(log, aside)
+    try:
+        yield
+    except BaseException:
+        if moved:
+            os.replace(aside, log)
+        raise
+    if moved:
+        aside.unlink(missing_ok=True)
 
 
 def write_run_config(out_dir: Path, config: Mapping[str, Any]) -> Path:

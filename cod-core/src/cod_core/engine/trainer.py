@@ -66,7 +66,7 @@ from cod_core.engine.optim import (
     schedule_end_note,
 )
 from cod_core.engine.progress import FrameRate, RunLog, progress_bar
-from cod_core.engine.run_folder import check_run_folder, clear_unfinished_run, write_run_config
+from cod_core.engine.run_folder import check_run_folder, replacing_unfinished_run, write_run_config
 from cod_core.engine.signals import StopRequest
 from cod_core.engine.threads import set_thread_pools
 from cod_core.weights.init_specs import apply_run_init
@@ -322,9 +322,8 @@ def train(
     runtime = config["runtime"]
     set_thread_pools(runtime["threads"])
     context = setup_distributed(runtime["device"])
-    if not resume and context.is_main:
-        clear_unfinished_run(out_dir)  # a run that stopped before its first checkpoint
-    run = _Run(config, out_dir, context, resume=resume)
+    with replacing_unfinished_run(out_dir, enabled=not resume and context.is_main):
+        run = _Run(config, out_dir, context, resume=resume)
     config = run.config  # with the options upstream weights need
     if resume:
         run.resume()
