@@ -352,6 +352,9 @@ def test_a_publish_cut_short_over_earlier_results_is_finished_whole(
     monkeypatch.undo()
     assert (out / JOURNAL).is_file()
     assert json.loads((out / "meta.json").read_text())["calibration_noise"] is None  # old meta
+    for folder in (out, out / "data"):  # cod-eval refuses to pair new results with old labels
+        scored = CliRunner().invoke(cod_eval_cli, ["kitti", str(out / "label_2"), str(folder)])
+        assert scored.exit_code == 1 and f"{out}: a prediction stopped while" in scored.output
     assert finish_interrupted_publish(out) and not (out / JOURNAL).exists()
     published = _files(out)
     assert any(k.startswith("data/") for k in published) and published == _files(reference)
@@ -386,3 +389,22 @@ def test_a_second_prediction_into_a_folder_being_written_fails_at_once(checkpoin
         assert code == 1 and output.strip().count("\n") == 0, output
     predict(checkpoint=checkpoints["lidar"], out_dir=out, method="projection", progress=False)
     assert sorted(p.stem for p in (out / "data").glob("*.txt")) == list(VAL_FRAMES)
+
+
+def test_ctrl_c_while_results_move_in_says_the_next_prediction_finishes(
+    checkpoints, tmp_path, monkeypatch
+):
+    import cod_core.engine
+    from cod_core.engine.publish import JOURNAL
+
+    out = tmp_path / "out"
+
+    def interrupted(**kwargs):
+        out.mkdir()
+        (out / JOURNAL).write_text("{}")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cod_core.engine, "predict", interrupted)
+    code, output = _run("predict", "--checkpoint", str(checkpoints["lidar"]), "--out", str(out))
+    assert code == 130
+    assert "the next cod predict into it finishes that move first" in " ".join(output.split())

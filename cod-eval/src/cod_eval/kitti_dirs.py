@@ -133,6 +133,10 @@ def _examples(names: Iterable[str], k: int = 3) -> str:
     return ", ".join(repr(name) for name in ordered[:k]) + (", ..." if len(ordered) > k else "")
 
 
+#: the journal cod-core's prediction keeps while it moves its folders into its output folder
+PUBLISH_JOURNAL = ".publish.json"
+
+
 def resolve_result_dir(result_dir: str | Path, frame_ids: Sequence[str] | None = None) -> Path:
     """The folder that holds the result ``.txt`` files: ``result_dir`` or its ``data/``.
 
@@ -143,6 +147,14 @@ def resolve_result_dir(result_dir: str | Path, frame_ids: Sequence[str] | None =
     would ignore the other's files without a word.
     """
     result_dir = _folder(Path(result_dir), "result folder")
+    given = [result_dir] + ([result_dir.parent] if result_dir.name == "data" else [])
+    for folder in given:  # OUT, or OUT/data
+        if (folder / PUBLISH_JOURNAL).exists():
+            raise KittiFormatError(
+                f"a prediction stopped while its results moved in here ({PUBLISH_JOURNAL}): "
+                "its data/ and label_2/ may not belong together; run the prediction again",
+                path=folder,
+            )
     data = result_dir / "data"
     if not data.is_dir():
         return result_dir

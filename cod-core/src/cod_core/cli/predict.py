@@ -80,7 +80,13 @@ def predict_command(checkpoint, method, image_checkpoint, dataset, data_root, sp
                 device=device,
             )
     except KeyboardInterrupt:  # the staging folder is removed; earlier results stay
-        click.echo(f"interrupted; nothing written to {out}", err=True)
+        from cod_core.engine.publish import JOURNAL
+
+        if (out / JOURNAL).exists():  # stopped between the renames of its publish
+            click.echo(f"interrupted while the results moved into {out}; the next cod predict "
+                       "into it finishes that move first", err=True)  # fmt: skip
+        else:
+            click.echo(f"interrupted; nothing written to {out}", err=True)
         sys.exit(130)
     click.echo(f"wrote {written}/data ({method}); evaluate: {_eval_command(Path(written))}")
 

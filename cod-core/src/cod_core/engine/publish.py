@@ -31,12 +31,13 @@ from pathlib import Path
 from cod_core.engine.result_files import RESULT_FOLDERS, holds_prediction
 from cod_core.errors import CodInputError
 from cod_eval.atomic import atomic_write_text
+from cod_eval.kitti_dirs import PUBLISH_JOURNAL
 
 __all__ = ["JOURNAL", "STAGING_PREFIX", "clean_stale_staging", "finish_interrupted_publish",
            "holding", "publish"]  # fmt: skip
 
 STAGING_PREFIX = ".predict-"
-JOURNAL = ".publish.json"
+JOURNAL = PUBLISH_JOURNAL  # cod-eval refuses a result folder that holds it
 LOCK = ".predict.lock"
 
 
@@ -52,7 +53,7 @@ def holding(out_dirs: Sequence[Path]) -> Iterator[None]:
         return
     held: list[int] = []
     try:
-        for out_dir in out_dirs:
+        for out_dir in dict.fromkeys(out_dirs):  # a folder twice: one lock (flock is per open)
             out_dir.mkdir(parents=True, exist_ok=True)
             fd = os.open(out_dir / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
             held.append(fd)
