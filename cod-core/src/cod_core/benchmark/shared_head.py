@@ -45,6 +45,13 @@ def predict_matching_shared_head(
     from cod_core.engine.distributed import inference_device
     from cod_core.engine.evaluation import batch_frames
     from cod_core.engine.predict import prediction_data_config
+    from cod_core.engine.publish import (
+        JOURNAL,
+        STAGING_PREFIX,
+        clean_stale_staging,
+        holding,
+        publish,
+    )
     from cod_core.fusion import baselines
     from cod_eval import write_kitti_file
 
@@ -65,46 +72,44 @@ def predict_matching_shared_head(
         num_workers=0,
         with_ground_truth=True,
     )
-    out_dir.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=".shared-head-", dir=out_dir))
-    started = time.time()
-    try:
-        for batch, ground_truth in batches(loader):
-            batch.targets = None
-            on_device = batch.to(torch_device)
-            detections3d = lidar(on_device).detections
-            top_k = _top_k_detections(cod, on_device)
-            detections = baselines.matching(detections3d, top_k, on_device)
-            for frame, det, gt in zip(batch_frames(batch), detections, ground_truth):
-                write_result_frame(staging, frame, det, class_names)
-                if gt is not None:
-                    write_kitti_file(staging / "label_2" / f"{frame.frame_id}.txt", gt)
-        atomic_write_json(
-            staging / "meta.json",
-            {
-                "method": "matching",
-                "image_detector": "COD's top-k image branch (--shared-image-head)",
-                "detector": config["model"]["detector"],
-                "checkpoint": str(checkpoint),
-                "image_checkpoint": str(cod_checkpoint),
-                "image_preset": cod_config["model"]["preset"],
-                "calibration_noise": None if noise is None else noise.to_dict(),
-                "seed": seed,
-                "data_root": config["data"]["root"],
-                "split": split,
-                "frames": len(frames),
-                "seconds": round(time.time() - started, 3),
-                "device": str(torch_device),
-            },
-        )
-        for name in ("data", "image_only", "label_2", "meta.json"):
-            target = out_dir / name
-            if target.is_dir():
-                shutil.rmtree(target)
-            if (staging / name).exists():
-                (staging / name).replace(target)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+    with holding([out_dir]):  # as cod predict: one writer at a time, a journaled publish
+        out_dir.mkdir(parents=True, exist_ok=True)
+        clean_stale_staging(out_dir)  # first finishing a publish cut short
+        staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out_dir))
+        started = time.time()
+        try:
+            for batch, ground_truth in batches(loader):
+                batch.targets = None
+                on_device = batch.to(torch_device)
+                detections3d = lidar(on_device).detections
+                top_k = _top_k_detections(cod, on_device)
+                detections = baselines.matching(detections3d, top_k, on_device)
+                for frame, det, gt in zip(batch_frames(batch), detections, ground_truth):
+                    write_result_frame(staging, frame, det, class_names)
+                    if gt is not None:
+                        write_kitti_file(staging / "label_2" / f"{frame.frame_id}.txt", gt)
+            atomic_write_json(
+                staging / "meta.json",
+                {
+                    "method": "matching",
+                    "image_detector": "COD's top-k image branch (--shared-image-head)",
+                    "detector": config["model"]["detector"],
+                    "checkpoint": str(checkpoint),
+                    "image_checkpoint": str(cod_checkpoint),
+                    "image_preset": cod_config["model"]["preset"],
+                    "calibration_noise": None if noise is None else noise.to_dict(),
+                    "seed": seed,
+                    "data_root": config["data"]["root"],
+                    "split": split,
+                    "frames": len(frames),
+                    "seconds": round(time.time() - started, 3),
+                    "device": str(torch_device),
+                },
+            )
+            publish(staging, out_dir)
+        finally:
+            if not (out_dir / JOURNAL).exists():  # else the next prediction finishes it
+                shutil.rmtree(staging, ignore_errors=True)
     return out_dir
 
 
