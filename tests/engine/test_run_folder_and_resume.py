@@ -132,3 +132,14 @@ def test_a_resume_that_rebuilds_another_model_says_how_to_resume(run_config, tmp
     assert "--resume` without --config, --preset or --init reads the run's own config.toml" in (
         str(err.value)
     )
+
+
+def test_a_second_training_into_a_folder_being_trained_fails_at_once(run_config, tmp_path):
+    """Both passed the folder checks and wrote one checkpoints/last.pt (a reviewer's finding)."""
+    from cod_core.engine.run_folder import holding_run
+
+    busy = "another training is writing into this folder"
+    with holding_run(tmp_path), pytest.raises(CodInputError, match=busy):  # as a training holds it
+        train(run_config("optimization.max_steps=1"), out_dir=tmp_path, progress=False)
+    assert not (tmp_path / "checkpoints").exists()
+    assert train(run_config("optimization.max_steps=1"), out_dir=tmp_path, progress=False).steps

@@ -85,7 +85,7 @@ def test_the_report_note_says_whether_these_frames_chose_the_recipe():
 def test_a_data_root_of_any_spelling_reaches_every_training_as_it_is():
     """Quotes, a backslash and a character outside the BMP (json.dumps wrote it as surrogate
     escapes, which TOML refuses) in the root of ``cod run --data-root``."""
-    root = "/data/o'brien \"x\" b\\y 🚗"
+    root = '/data/o\'brien "x" b\\y 🚗'
     plan = make_plan(RunSettings(detector="pointpillars", quick=True))
     for training in plan.trainings:
         config = training_config(plan=plan, training=training, data={**DATA, "root": root})

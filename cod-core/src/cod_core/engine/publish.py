@@ -42,10 +42,13 @@ LOCK = ".predict.lock"
 
 
 @contextlib.contextmanager
-def holding(out_dirs: Sequence[Path]) -> Iterator[None]:
-    """Hold each folder's ``.predict.lock`` (an advisory ``flock``) for the prediction: a
+def holding(
+    out_dirs: Sequence[Path], *, lock: str = LOCK, writer: str = "prediction"
+) -> Iterator[None]:
+    """Hold each folder's ``lock`` file (an advisory ``flock``) while ``writer`` writes: a
     second prediction into the same folder would delete the first one's staging folder as
-    stale, and the first would publish part of its frames. The second one fails at once."""
+    stale, and the first would publish part of its frames (two trainings would write one
+    checkpoint). The second one fails at once."""
     try:
         import fcntl
     except ImportError:  # no flock (Windows): one prediction per folder is the user's care
@@ -55,13 +58,13 @@ def holding(out_dirs: Sequence[Path]) -> Iterator[None]:
     try:
         for out_dir in dict.fromkeys(out_dirs):  # a folder twice: one lock (flock is per open)
             out_dir.mkdir(parents=True, exist_ok=True)
-            fd = os.open(out_dir / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+            fd = os.open(out_dir / lock, os.O_RDWR | os.O_CREAT, 0o644)
             held.append(fd)
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
                 raise CodInputError(
-                    "another prediction is writing into this folder now; wait for it to end, "
+                    f"another {writer} is writing into this folder now; wait for it to end, "
                     "or use another --out",
                     path=out_dir,
                 ) from None

@@ -15,18 +15,43 @@ import os
 import tomllib
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from cod_core.engine.config import dump_toml
+from cod_core.engine.publish import holding
 from cod_core.errors import CodInputError
 from cod_eval.atomic import atomic_write_text
 
-__all__ = ["CONFIG_HEADER", "check_run_folder", "replacing_unfinished_run", "write_run_config"]
+__all__ = [
+    "CONFIG_HEADER",
+    "TrainResult",
+    "check_run_folder",
+    "holding_run",
+    "replacing_unfinished_run",
+    "write_run_config",
+]
 
 CONFIG_HEADER = (
     "# the resolved config of this run, written by cod train (cod train --resume reads it)\n"
 )
+
+
+@dataclass(kw_only=True)
+class TrainResult:
+    """What :func:`~cod_core.engine.trainer.train` leaves: checkpoint paths, the evaluations,
+    whether it was stopped."""
+
+    last_checkpoint: Path
+    best_checkpoint: Path | None
+    history: list[dict[str, Any]] = field(default_factory=list)
+    steps: int = 0
+    interrupted: bool = False
+    #: one line per ``model.init`` spec: what was loaded, and every exception
+    init_summaries: list[str] = field(default_factory=list)
+
+
 #: the tables of a resolved config (a user's config names a base and sets a few keys)
 _RESOLVED_TABLES = ("model", "data", "optimization", "runtime", "eval")
 
@@ -90,6 +115,18 @@ def check_run_folder(out_dir: Path, *, resume: bool) -> None:
             "is no training's log, and a new training replaces log.jsonl: use another --out",
             path=log,
         )
+
+
+@contextmanager
+def holding_run(out_dir: Path) -> Iterator[None]:
+    """Hold ``out_dir/.train.lock`` for the training (on rank 0, the process that writes): a
+    second ``cod train --out DIR`` started beside it fails at once instead of both writing
+    ``checkpoints/last.pt``."""
+    if int(os.environ.get("RANK", "0")) != 0:
+        yield
+        return
+    with holding([out_dir], lock=".train.lock", writer="training"):
+        yield
 
 
 @contextmanager

@@ -16,7 +16,6 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from copy import deepcopy as copy_module
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -66,25 +65,18 @@ from cod_core.engine.optim import (
     schedule_end_note,
 )
 from cod_core.engine.progress import FrameRate, RunLog, progress_bar
-from cod_core.engine.run_folder import check_run_folder, replacing_unfinished_run, write_run_config
+from cod_core.engine.run_folder import (
+    TrainResult,
+    check_run_folder,
+    holding_run,
+    replacing_unfinished_run,
+    write_run_config,
+)
 from cod_core.engine.signals import StopRequest
 from cod_core.engine.threads import set_thread_pools
 from cod_core.weights.init_specs import apply_run_init
 
 __all__ = ["TrainResult", "seed_everything", "train"]
-
-
-@dataclass(kw_only=True)
-class TrainResult:
-    """What :func:`train` leaves: checkpoint paths, the evaluations, whether it was stopped."""
-
-    last_checkpoint: Path
-    best_checkpoint: Path | None
-    history: list[dict[str, Any]] = field(default_factory=list)
-    steps: int = 0
-    interrupted: bool = False
-    #: one line per ``model.init`` spec: what was loaded, and every exception
-    init_summaries: list[str] = field(default_factory=list)
 
 
 class _LossForward(nn.Module):
@@ -319,6 +311,14 @@ def train(
     """
     out_dir = Path(out_dir)
     check_run_folder(out_dir, resume=resume)
+    with holding_run(out_dir):  # one training per run folder at a time
+        return _train(config, out_dir, resume=resume, progress=progress, stop_at_step=stop_at_step)
+
+
+def _train(
+    config: Mapping[str, Any], out_dir: Path, *, resume: bool, progress: bool,
+    stop_at_step: int | None,
+) -> TrainResult:  # fmt: skip
     runtime = config["runtime"]
     set_thread_pools(runtime["threads"])
     context = setup_distributed(runtime["device"])
