@@ -352,8 +352,11 @@ def test_a_publish_cut_short_over_earlier_results_is_finished_whole(
     monkeypatch.undo()
     assert (out / JOURNAL).is_file()
     assert json.loads((out / "meta.json").read_text())["calibration_noise"] is None  # old meta
-    for folder in (out, out / "data"):  # cod-eval refuses to pair new results with old labels
-        scored = CliRunner().invoke(cod_eval_cli, ["kitti", str(out / "label_2"), str(folder)])
+    # cod-eval refuses to pair new results with old labels, however the folders are named
+    for labels, results in ((out / "label_2", out), (out / "label_2", out / "data"),
+                            (out / "label_2", out / "image_only"), (out / "label_2", reference),
+                            (reference / "label_2", out / "data" / ".")):  # fmt: skip
+        scored = CliRunner().invoke(cod_eval_cli, ["kitti", str(labels), str(results)])
         assert scored.exit_code == 1 and f"{out}: a prediction stopped while" in scored.output
     assert finish_interrupted_publish(out) and not (out / JOURNAL).exists()
     published = _files(out)
@@ -408,3 +411,12 @@ def test_ctrl_c_while_results_move_in_says_the_next_prediction_finishes(
     code, output = _run("predict", "--checkpoint", str(checkpoints["lidar"]), "--out", str(out))
     assert code == 130
     assert "the next cod predict into it finishes that move first" in " ".join(output.split())
+
+
+def test_meta_json_records_an_absolute_data_root(
+    checkpoints, synthetic_root, tmp_path, monkeypatch
+):
+    monkeypatch.chdir(synthetic_root.parent)
+    out = predict(checkpoint=checkpoints["lidar"], out_dir=tmp_path / "rel", method="projection",
+                  data_root=synthetic_root.name, progress=False)  # fmt: skip
+    assert json.loads((out / "meta.json").read_text())["data_root"] == str(synthetic_root)

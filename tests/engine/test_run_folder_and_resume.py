@@ -143,3 +143,25 @@ def test_a_second_training_into_a_folder_being_trained_fails_at_once(run_config,
         train(run_config("optimization.max_steps=1"), out_dir=tmp_path, progress=False)
     assert not (tmp_path / "checkpoints").exists()
     assert train(run_config("optimization.max_steps=1"), out_dir=tmp_path, progress=False).steps
+
+
+def test_a_resume_to_fewer_steps_than_done_is_refused_and_changes_nothing(run_config, tmp_path):
+    train(run_config("optimization.max_steps=3"), out_dir=tmp_path, progress=False)
+    config_text = (tmp_path / "config.toml").read_text()
+    with pytest.raises(CheckpointError, match="at step 3 already and this budget ends at step 2"):
+        train(run_config("optimization.max_steps=2"), out_dir=tmp_path, progress=False,
+              resume=True)  # fmt: skip
+    assert (tmp_path / "config.toml").read_text() == config_text
+    # the same budget again (a finished run resumed): nothing to train, no error
+    again = train(run_config("optimization.max_steps=3"), out_dir=tmp_path, progress=False,
+                  resume=True)  # fmt: skip
+    assert again.steps == 3
+
+
+def test_a_resume_of_a_folder_without_a_checkpoint_says_so_and_creates_nothing(
+    run_config, tmp_path
+):
+    missing = tmp_path / "typo run"
+    with pytest.raises(CodInputError, match=r"holds no checkpoints/last\.pt to resume"):
+        train(run_config(), out_dir=missing, progress=False, resume=True)
+    assert not missing.exists()

@@ -83,6 +83,8 @@ def test_empty_file_is_a_frame_without_objects(tmp_path: Path) -> None:
             "label",
             "column 10",
         ),
+        # full-width digits: float() reads them, C's sscanf would not
+        (RESULT.replace("200.00", "２００.００"), "result", "column 7 (bbox x2) is not a number"),
     ],
 )
 def test_malformed_line_names_file_and_line(

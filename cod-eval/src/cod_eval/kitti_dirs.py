@@ -92,6 +92,7 @@ def _folder(path: Path, what: str) -> Path:
 def list_frame_ids(gt_dir: str | Path) -> list[str]:
     """The frame ids (file stems) of all ``*.txt`` files in ``gt_dir``, sorted."""
     gt_dir = _folder(Path(gt_dir), "ground-truth label folder")
+    check_no_cut_publish(gt_dir)  # OUT/label_2 of a prediction cut short
     names = _txt_names(gt_dir)
     if not names:
         raise KittiFormatError(f"{gt_dir}: no label files (*.txt) in the ground-truth folder")
@@ -135,6 +136,22 @@ def _examples(names: Iterable[str], k: int = 3) -> str:
 
 #: the journal cod-core's prediction keeps while it moves its folders into its output folder
 PUBLISH_JOURNAL = ".publish.json"
+_PREDICTION_PARTS = ("data", "image_only", "label_2")
+
+
+def check_no_cut_publish(folder: Path) -> None:
+    """:class:`KittiFormatError` when ``folder`` (``OUT``, or its ``data/``, ``image_only/`` or
+    ``label_2/``) belongs to a prediction whose publish was cut short: its ``data/`` may be new
+    and its ``label_2/`` old."""
+    folder = folder.resolve()
+    candidates = [folder] + ([folder.parent] if folder.name in _PREDICTION_PARTS else [])
+    for out in candidates:
+        if (out / PUBLISH_JOURNAL).exists():
+            raise KittiFormatError(
+                f"a prediction stopped while its results moved in here ({PUBLISH_JOURNAL}): "
+                "its data/ and label_2/ may not belong together; run the prediction again",
+                path=out,
+            )
 
 
 def resolve_result_dir(result_dir: str | Path, frame_ids: Sequence[str] | None = None) -> Path:
@@ -147,14 +164,7 @@ def resolve_result_dir(result_dir: str | Path, frame_ids: Sequence[str] | None =
     would ignore the other's files without a word.
     """
     result_dir = _folder(Path(result_dir), "result folder")
-    given = [result_dir] + ([result_dir.parent] if result_dir.name == "data" else [])
-    for folder in given:  # OUT, or OUT/data
-        if (folder / PUBLISH_JOURNAL).exists():
-            raise KittiFormatError(
-                f"a prediction stopped while its results moved in here ({PUBLISH_JOURNAL}): "
-                "its data/ and label_2/ may not belong together; run the prediction again",
-                path=folder,
-            )
+    check_no_cut_publish(result_dir)
     data = result_dir / "data"
     if not data.is_dir():
         return result_dir
@@ -257,6 +267,7 @@ def load_kitti_dirs(
     ``.txt`` file, or none that names a ground-truth frame).
     """
     gt_dir = _folder(Path(gt_dir), "ground-truth label folder")
+    check_no_cut_publish(gt_dir)  # OUT/label_2 of a prediction cut short
     if split is not None:
         frame_ids = read_split(split)
         _check_one_file_per_frame(gt_dir, _txt_names(gt_dir))

@@ -114,9 +114,10 @@ def _tokenize(text: str, *, path: str, kind: FileKind) -> tuple[list[str], list[
                 line=line_no,
                 found_columns=len(row),
             )
-        if "_" in line:  # float() reads "532_25" as 53225; a class name may hold "_"
+        if "_" in line or not line.isascii():  # float() reads "532_25" as 53225 and
+            # full-width digits as digits, which C's sscanf does not; a class name may hold "_"
             for col, token in enumerate(row[1:], start=1):
-                if "_" in token:
+                if "_" in token or not token.isascii():
                     raise KittiFormatError(
                         f"column {col + 1} ({COLUMN_NAMES[col]}) is not a number: {token!r}",
                         path=path,

@@ -100,6 +100,8 @@ def _eval_command(written: Path) -> str:
 
     from cod_eval.kitti_classes import DEFAULT_CLASSES, SUPPORTED_CLASSES
 
+    if not (written / "label_2").is_dir():
+        return "nothing to score: the split has no labels"
     folder = shlex.quote(str(written))
     command = f"cod-eval kitti {shlex.quote(str(written / 'label_2'))} {folder}"
     try:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -163,7 +164,8 @@ def train_command(config_file, preset, sets, out, resume, print_config, no_progr
         return
     if result.interrupted:
         click.echo(f"stopped at step {result.steps}; checkpoint {result.last_checkpoint} "
-                   f"(continue with: cod train --out {out} --resume)", err=True)  # fmt: skip
+                   f"(continue with: cod train --out {shlex.quote(str(out))} --resume)",
+                   err=True)  # fmt: skip
         sys.exit(130)
     steps = f"{result.steps} step{'' if result.steps == 1 else 's'}"
     click.echo(f"trained {steps}; last checkpoint {result.last_checkpoint}")

@@ -198,13 +198,21 @@ RESUME_KEPT = ("lr", "weight_decay", "backbone_lr_mult", "batch_size", "schedule
 
 
 def check_resumed_optimization(
-    state: Mapping[str, Any], optimization: Mapping[str, Any], *, path: Path
+    state: Mapping[str, Any], optimization: Mapping[str, Any], *, path: Path, total_steps: int
 ) -> None:
     """Raise :class:`CheckpointError` when this run's ``optimization`` changes a setting of
     :data:`RESUME_KEPT` against the checkpoint's config: torch restores the optimizer's
     learning rate and weight decay and the schedule's shape from the checkpoint, so the resumed
     run would go on with the old values while its config.toml recorded the new ones. Changing
-    the step budget (``max_steps``, ``epochs``) is allowed."""
+    the step budget (``max_steps``, ``epochs``) is allowed, but not to fewer ``total_steps``
+    than the checkpoint has done."""
+    done = int(state.get("step", 0))
+    if done > total_steps:
+        raise CheckpointError(
+            f"the run is at step {done} already and this budget ends at step {total_steps}: "
+            "nothing to train; resume with more steps (--max-steps, or --epochs)",
+            path=path,
+        )
     saved = (state.get("config") or {}).get("optimization") or {}
     changed = [k for k in RESUME_KEPT if k in saved and saved[k] != optimization[k]]
     if changed:

@@ -128,17 +128,23 @@ def build_scheduler(
     return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
 
 
-def schedule_end_note(scheduler: torch.optim.lr_scheduler.LambdaLR, total_steps: int) -> str | None:
+def schedule_end_note(
+    scheduler: torch.optim.lr_scheduler.LambdaLR, total_steps: int, *, step: int
+) -> str | None:
     """A warning when a resumed schedule (restored with its own length) was planned for
     another length than this run's ``total_steps``: after its end the steps keep its last
     learning rate; before its end the run stops without having annealed."""
     factor = scheduler.lr_lambdas[0]
     if not isinstance(factor, LearningRateFactor) or factor.schedule == "constant":
         return None
+    if step >= total_steps:  # nothing left to train
+        return None
     planned = f"the resumed {factor.schedule} schedule was planned for {factor.total_steps} steps"
     if factor.total_steps < total_steps:
+        after = factor.total_steps + 1
+        steps = f"step {after}" if after == total_steps else f"steps {after}-{total_steps}"
         return (
-            f"{planned}; steps {factor.total_steps + 1}-{total_steps} keep its last learning "
+            f"{planned}; {steps} keep{'s' if after == total_steps else ''} its last learning "
             f"rate ({factor(factor.total_steps):g} x lr)"
         )
     if factor.total_steps > total_steps:

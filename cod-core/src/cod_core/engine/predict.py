@@ -15,6 +15,7 @@ paired with a separate RT-DETR's boxes, ``image_checkpoint``).
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import tempfile
 import time
@@ -189,8 +190,8 @@ def prediction_data_config(
     if dataset is not None and dataset != data_config["data"]["dataset"]:
         data_config["data"]["dataset"] = dataset
         data_config["data"]["options"] = {}
-    if data_root is not None:
-        data_config["data"]["root"] = str(data_root)
+    if data_root is not None:  # absolute, as a loaded config's (meta.json records it)
+        data_config["data"]["root"] = os.path.abspath(os.path.expanduser(str(data_root)))
     return data_config
 
 
@@ -363,7 +364,7 @@ def predict_methods(
                         split=split,
                         frames=len(frames),
                         camera_frame=GRAVITY_FRAME if tilted else RECTIFIED_FRAME,
-                        ground_truth=LABEL_DIR,
+                        ground_truth=LABEL_DIR if (staging / LABEL_DIR).is_dir() else None,
                         seconds=seconds,
                         device=str(torch_device),
                         pass_shared_with=[m for m in methods if m != method],

@@ -6,8 +6,8 @@ of three folders are not one atomic step, so the move is journaled:
 
 1. ``OUT/.publish.json`` names the staging folder (written atomically) before the first
    rename;
-2. each earlier folder is moved into the staging folder (``old-data``, ...) and the new one
-   into its place; meta.json comes last over earlier results (an interrupted publish never
+2. each earlier folder is moved into the staging folder (``old-data``, ...; also one the new
+   results lack, such as ``label_2/`` of a split without labels) and the new one into its place; meta.json comes last over earlier results (an interrupted publish never
    pairs a new meta.json with old results) and first into a folder without results (so that
    one cut short is recognized as a prediction's by
    :func:`~cod_core.engine.result_files.check_results_folder`);
@@ -55,8 +55,10 @@ def holding(
         yield
         return
     held: list[int] = []
+    folders = list(dict.fromkeys(out_dirs))  # a folder twice: one lock (flock is per open)
+    created = [d for d in folders if not d.exists()]
     try:
-        for out_dir in dict.fromkeys(out_dirs):  # a folder twice: one lock (flock is per open)
+        for out_dir in folders:
             out_dir.mkdir(parents=True, exist_ok=True)
             fd = os.open(out_dir / lock, os.O_RDWR | os.O_CREAT, 0o644)
             held.append(fd)
@@ -72,6 +74,10 @@ def holding(
     finally:
         for fd in held:
             os.close(fd)  # closing releases the lock
+        for out_dir in created:  # a writer that failed before writing leaves no folder behind
+            if out_dir.is_dir() and os.listdir(out_dir) == [lock]:
+                (out_dir / lock).unlink(missing_ok=True)
+                out_dir.rmdir()
 
 
 def clean_stale_staging(out_dir: Path) -> None:
@@ -82,16 +88,18 @@ def clean_stale_staging(out_dir: Path) -> None:
             shutil.rmtree(stale, ignore_errors=True)
 
 
-def _move_staged(staging: Path, out_dir: Path, *, meta_first: bool) -> None:
+def _move_staged(staging: Path, out_dir: Path, *, meta_first: bool, brings: Sequence[str]) -> None:
     """Move what is still in ``staging`` into ``out_dir`` (each step done at most once, so a
-    second call after an interruption goes on where the first stopped)."""
+    second call after an interruption goes on where the first stopped). ``brings``: the result
+    folders this publish has; an earlier one it lacks (``label_2/`` of a split without labels,
+    ``image_only/`` of another method) is moved out too, never left beside the new results."""
     meta = staging / "meta.json"
     if meta_first and meta.exists():
         meta.replace(out_dir / "meta.json")
     for name in RESULT_FOLDERS:
         new, old, trash = staging / name, out_dir / name, staging / f"old-{name}"
-        if not new.is_dir():
-            continue
+        if name in brings and not new.is_dir():
+            continue  # moved in already
         if old.exists():
             if trash.exists():
                 raise CodInputError(
@@ -100,7 +108,8 @@ def _move_staged(staging: Path, out_dir: Path, *, meta_first: bool) -> None:
                     path=out_dir,
                 )
             old.rename(trash)
-        new.rename(old)
+        if name in brings:
+            new.rename(old)
     if meta.exists():
         meta.replace(out_dir / "meta.json")
 
@@ -110,8 +119,10 @@ def publish(staging: Path, out_dir: Path) -> None:
     (journaled: see the module docstring)."""
     journal = out_dir / JOURNAL
     meta_first = not holds_prediction(out_dir)
-    atomic_write_text(journal, json.dumps({"staging": staging.name, "meta_first": meta_first}))
-    _move_staged(staging, out_dir, meta_first=meta_first)
+    brings = [name for name in RESULT_FOLDERS if (staging / name).is_dir()]
+    record = {"staging": staging.name, "meta_first": meta_first, "brings": brings}
+    atomic_write_text(journal, json.dumps(record))
+    _move_staged(staging, out_dir, meta_first=meta_first, brings=brings)
     journal.unlink()
 
 
@@ -124,6 +135,7 @@ def finish_interrupted_publish(out_dir: Path) -> bool:
     try:
         record = json.loads(journal.read_text(encoding="utf-8"))
         name, meta_first = str(record["staging"]), bool(record["meta_first"])
+        brings = [str(b) for b in record["brings"]]
     except (OSError, ValueError, KeyError, TypeError):
         raise CodInputError(
             "unreadable journal of an interrupted publish; delete it and predict again",
@@ -133,6 +145,6 @@ def finish_interrupted_publish(out_dir: Path) -> bool:
     if not name.startswith(STAGING_PREFIX) or "/" in name:
         raise CodInputError(f"journal names {name!r}, no staging folder", path=journal)
     if staging.is_dir():
-        _move_staged(staging, out_dir, meta_first=meta_first)
+        _move_staged(staging, out_dir, meta_first=meta_first, brings=brings)
     journal.unlink()
     return True

@@ -99,6 +99,9 @@ def check_run_folder(out_dir: Path, *, resume: bool) -> None:
     if out_dir.exists() and not out_dir.is_dir():
         raise CodInputError("is not a folder (a training's run folder is one)", path=out_dir)
     if resume:
+        if not (out_dir / "checkpoints" / "last.pt").exists():
+            raise CodInputError("holds no checkpoints/last.pt to resume: start the training "
+                                "without --resume", path=out_dir)  # fmt: skip
         return
     if (out_dir / "checkpoints" / "last.pt").exists():
         raise CodInputError("already holds a run (checkpoints/last.pt): resume it or use another "

@@ -201,7 +201,8 @@ class _Run:
         path = self.checkpoints / "last.pt"
         state = read_checkpoint(path)
         check_identity(state, model_identity(self.config), path=path, hint=RESUME_HINT)
-        check_resumed_optimization(state, self.config["optimization"], path=path)
+        opt = self.config["optimization"]
+        check_resumed_optimization(state, opt, path=path, total_steps=self.total_steps)
         try:
             self.model.load_state_dict(state["model"])
             self.optimizer.load_state_dict(state["optimizer"])
@@ -209,7 +210,7 @@ class _Run:
             line = str(err).strip().splitlines()[0]
             raise CheckpointError(f"does not fit this run: {line[:160]}", path=path) from None
         self.scheduler.load_state_dict(state["scheduler"])
-        self.warn(schedule_end_note(self.scheduler, self.total_steps))
+        self.warn(schedule_end_note(self.scheduler, self.total_steps, step=state["step"]))
         if self.ema is not None and state.get("ema"):
             self.ema.load_state_dict(state["ema"])
         self.precision.load_state_dict(state.get("scaler"))
