@@ -118,3 +118,21 @@ def test_the_configs_devices_launch_torchrun_as_devices_does(tmp_path, monkeypat
     assert under[0][0] == "train" and under[0][1]["runtime"]["devices"] == 2
     assert _printed("--config", config)["runtime"]["devices"] == 2
     assert _printed("--config", config, "--devices", "1")["runtime"]["devices"] == 1
+
+
+def test_the_printed_resume_command_is_shell_quoted(tmp_path, monkeypatch):
+    """A run folder with a space: the printed line could not be pasted (a tester's report)."""
+    import shlex
+
+    import cod_core.engine
+
+    out = tmp_path / "my run"
+
+    def stopped(config, **kwargs):
+        return SimpleNamespace(interrupted=True, steps=6, last_checkpoint=out / "last.pt")
+
+    monkeypatch.setattr(cod_core.engine, "train", stopped)
+    result = _cod("train", "--data-root", tmp_path, "--out", out)
+    assert result.exit_code == 130
+    command = " ".join(result.output.split()).split("continue with: ")[1].rstrip(")")
+    assert shlex.split(command) == ["cod", "train", "--out", str(out), "--resume"]
