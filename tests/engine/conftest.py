@@ -1,5 +1,5 @@
-"""Fixtures of the engine tests: one small synthetic KITTI set (8 train, 2 val frames) and run
-configs over it."""
+"""Fixtures of the engine tests: one small synthetic KITTI set (8 train, 2 val frames), run
+configs over it, and a rename that fails (a publish cut short)."""
 
 from __future__ import annotations
 
@@ -46,3 +46,22 @@ def run_config(synthetic_root: Path) -> Callable[..., dict]:
         )
 
     return make
+
+
+@pytest.fixture
+def fail_rename(monkeypatch: pytest.MonkeyPatch) -> Callable[[int], None]:
+    """``fail_rename(at)``: the ``at``-th ``Path.rename`` from then on raises
+    ``OSError("disk gone")`` (``monkeypatch.undo()`` ends it)."""
+
+    def arm(at: int) -> None:
+        real_rename, calls = Path.rename, []
+
+        def rename(self: Path, target):
+            calls.append(self.name)
+            if len(calls) == at:
+                raise OSError("disk gone")
+            return real_rename(self, target)
+
+        monkeypatch.setattr(Path, "rename", rename)
+
+    return arm

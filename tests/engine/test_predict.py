@@ -303,27 +303,14 @@ def test_cod_and_matching_cannot_share_a_pass(checkpoints, tmp_path):
         )  # fmt: skip
 
 
-def _fail_rename(monkeypatch, *, at: int) -> None:
-    """Make the ``at``-th ``Path.rename`` from now on raise OSError("disk gone")."""
-    real_rename, calls = Path.rename, []
-
-    def rename(self, target):
-        calls.append(self.name)
-        if len(calls) == at:
-            raise OSError("disk gone")
-        return real_rename(self, target)
-
-    monkeypatch.setattr(Path, "rename", rename)
-
-
 def test_a_first_publish_cut_short_leaves_a_folder_the_next_prediction_takes(
-    checkpoints, tmp_path, monkeypatch
+    checkpoints, tmp_path, monkeypatch, fail_rename
 ):
     """Into a folder without results meta.json moves first: a publish that stops before its
     folders moved leaves meta.json, so the folder is recognized as a prediction's (before,
     data/ without meta.json would be refused as the user's)."""
     out = tmp_path / "fresh"
-    _fail_rename(monkeypatch, at=2)  # data/ moved, label_2/ not yet
+    fail_rename(2)  # data/ moved, label_2/ not yet
     with pytest.raises(OSError, match="disk gone"):
         predict(checkpoint=checkpoints["lidar"], out_dir=out, method="projection", progress=False)
     monkeypatch.undo()
@@ -334,7 +321,7 @@ def test_a_first_publish_cut_short_leaves_a_folder_the_next_prediction_takes(
 
 
 def test_a_publish_cut_short_over_earlier_results_is_finished_whole(
-    checkpoints, tmp_path, monkeypatch
+    checkpoints, tmp_path, monkeypatch, fail_rename
 ):
     """Over earlier results, a publish stopped between its renames (new data/, old label_2/
     and meta.json) leaves its journal and staging folder; finishing it gives the new results
@@ -345,7 +332,7 @@ def test_a_publish_cut_short_over_earlier_results_is_finished_whole(
     reference = predict(checkpoint=lidar, out_dir=tmp_path / "ref", method="projection",
                         calib_noise=noise, progress=False)  # fmt: skip
     out = predict(checkpoint=lidar, out_dir=tmp_path / "out", method="projection", progress=False)
-    _fail_rename(monkeypatch, at=3)  # data/ swapped, label_2/ not yet
+    fail_rename(3)  # data/ swapped, label_2/ not yet
     with pytest.raises(OSError, match="disk gone"):
         predict(checkpoint=lidar, out_dir=out, method="projection", calib_noise=noise,
                 progress=False)  # fmt: skip
@@ -368,7 +355,7 @@ def test_a_publish_cut_short_over_earlier_results_is_finished_whole(
     )
     assert not finish_interrupted_publish(out)  # nothing left to finish
     # the same cut, then the next prediction: it finishes the publish and replaces it
-    _fail_rename(monkeypatch, at=3)
+    fail_rename(3)
     with pytest.raises(OSError, match="disk gone"):
         predict(checkpoint=lidar, out_dir=out, method="projection", progress=False)
     monkeypatch.undo()

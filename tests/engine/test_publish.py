@@ -57,19 +57,13 @@ def _meta(tag: str) -> str:
 
 
 @pytest.mark.parametrize("stop_at", [1, 2, 3])
-def test_a_publish_stopped_at_any_rename_is_finished_whole(tmp_path, monkeypatch, stop_at):
+def test_a_publish_stopped_at_any_rename_is_finished_whole(
+    tmp_path, monkeypatch, fail_rename, stop_at
+):
     out = tmp_path / "out"
     _prediction(out, tag="val", parts=("data", "image_only", "label_2"))
     staging = _staging(out, tag="test", parts=("data", "image_only"))
-    real_rename, calls = Path.rename, []
-
-    def rename(self, target):
-        calls.append(self.name)
-        if len(calls) == stop_at:
-            raise OSError("disk gone")
-        return real_rename(self, target)
-
-    monkeypatch.setattr(Path, "rename", rename)
+    fail_rename(stop_at)
     with pytest.raises(OSError, match="disk gone"):
         publish(staging, out)
     monkeypatch.undo()
