@@ -118,12 +118,13 @@ def test_kitti_split_list_that_is_a_directory(kitti_copy):
     [
         ('{"train": "000000"}', "split 'train' is not a list of frame ids (got str)"),
         ('{"train": 3}', "split 'train' is not a list of frame ids (got int)"),
-        ('{"train": [["000000"]]}', "split 'train' is not a list of frame ids"),
+        ('{"train": [["000000"]]}', "split 'train': entry 0 is a list, not a frame id"),
+        ('{"train": ["000000", 3.0]}', "split 'train': entry 1 is a number (3.0), not a frame id"),
         ('["000000"]', "expected a JSON object of split name -> list of frame ids, got list"),
         ('{"train": ["000000"], "train": []}', "key 'train' given twice"),
         (b'{"train": ["\xff"]}', "not UTF-8 text"),
     ],
-    ids=["string", "number", "nested", "list", "duplicate", "not-utf8"],
+    ids=["string", "number", "nested", "float-entry", "list", "duplicate", "not-utf8"],
 )
 def test_dair_split_data_json(dair_copy, content, message):
     path = dair_copy / "split_data.json"

@@ -237,4 +237,4 @@ def test_dair_split_id_that_is_a_boolean_is_no_frame_id(dair_copy):
     split_json.write_text(json.dumps({"train": [True]}))
     with pytest.raises(CodInputError) as exc:
         DairV2XIDataset(dair_copy, "train", lidar_only=True)
-    _one_line(exc, split_json, "split 'train' is not a list of frame ids")
+    _one_line(exc, split_json, "split 'train': entry 0 is a boolean (true), not a frame id")

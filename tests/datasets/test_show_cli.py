@@ -97,6 +97,8 @@ def test_show_leaves_out_a_box_too_far_to_draw(kitti_copy, tmp_path):
         ("=2", "a split name is empty"),
         ("train=1, =1", "a split name is empty"),
         ("train=1,train=1", "split 'train' is given twice"),
+        # one file where case is folded (macOS, Windows): TRAIN.txt is train.txt
+        ("train=1,TRAIN=1", "split 'TRAIN' is given twice (as 'train')"),
         ("all=2", "split name 'all' is taken"),
     ],
 )
@@ -129,3 +131,8 @@ def test_write_synthetic_dataset_refuses_a_split_name_that_is_no_plain_word(tmp_
             out_dir=tmp_path / "set", frames=2, seed=0, split={"../x": 1, "val": 1}
         )
     assert not (tmp_path / "x.txt").exists()
+
+    with pytest.raises(ValueError, match="differ only in case"):
+        write_synthetic_dataset(
+            out_dir=tmp_path / "set", frames=2, seed=0, split={"val": 1, "VAL": 1}
+        )

@@ -66,8 +66,11 @@ def _parse_split(text: str | None) -> dict[str, int] | None:
             )
         name = name.strip()
         problem = split_name_problem(name)
-        if problem is None and name in out:
-            problem = f"split {name!r} is given twice"
+        same = [n for n in out if n.lower() == name.lower()]
+        if problem is None and same:  # also TRAIN beside train: one file where case is folded
+            problem = f"split {name!r} is given twice" + (
+                f" (as {same[0]!r})" if same[0] != name else ""
+            )
         if problem:
             raise click.BadParameter(f"{problem} (in {item!r})", param_hint="--split")
         out[name] = int(count)

@@ -100,11 +100,17 @@ def read_split_lists(path: Path) -> dict[str, list[str]]:
         )
     out = {}
     for name, ids in splits.items():
-        if not isinstance(ids, list) or not all(
-            isinstance(i, (str, int)) and not isinstance(i, bool) for i in ids
-        ):
+        if not isinstance(ids, list):
             raise CodInputError(
                 f"split {name!r} is not a list of frame ids (got {type(ids).__name__})", path=path
+            )
+        bad = next((k for k, i in enumerate(ids)
+                    if not isinstance(i, (str, int)) or isinstance(i, bool)), None)  # fmt: skip
+        if bad is not None:
+            raise CodInputError(
+                f"split {name!r}: entry {bad} is {_json_kind(ids[bad])}, not a frame id (a "
+                "string, or a whole number)",
+                path=path,
             )
         first: dict[str | int, int] = {}
         for index, frame_id in enumerate(ids):

@@ -72,6 +72,9 @@ def resolve_split(frames: int, split: Mapping[str, int] | None) -> dict[str, lis
         problem = split_name_problem(name)
         if problem:
             raise ValueError(problem)
+    folded = [name.lower() for name in counts]
+    if len(set(folded)) < len(folded):  # ImageSets/TRAIN.txt is train.txt where case is folded
+        raise ValueError(f"split names {sorted(counts)} differ only in case")
     if any(v < 0 for v in counts.values()) or sum(counts.values()) != frames:
         raise ValueError(f"split {counts} must be non-negative counts adding up to frames={frames}")
     out, start = {}, 0
