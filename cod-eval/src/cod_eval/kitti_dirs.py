@@ -92,7 +92,6 @@ def _folder(path: Path, what: str) -> Path:
 def list_frame_ids(gt_dir: str | Path) -> list[str]:
     """The frame ids (file stems) of all ``*.txt`` files in ``gt_dir``, sorted."""
     gt_dir = _folder(Path(gt_dir), "ground-truth label folder")
-    check_no_cut_publish(gt_dir)  # OUT/label_2 of a prediction cut short
     names = _txt_names(gt_dir)
     if not names:
         raise KittiFormatError(f"{gt_dir}: no label files (*.txt) in the ground-truth folder")
